@@ -1,0 +1,137 @@
+"""Run metrics (SPEC §8), computed from a log; every figure states its units in its name.
+
+Settling window: wrench errors are taken over samples at least
+``settle_s = 3/min(K)`` after every start or end of a disturbance (the
+estimator's own lag is excluded; its rise time is reported separately).
+Detection: the detectors of this issue flag any external wrench; latency is
+measured from each contact onset (``true_contact`` rising edge), false alarms
+are flags raised while no external wrench acts at all (``true_disturbed``
+false) outside the settling window after a disturbance ends (the estimate
+still decays then), counted as events (rising edges) per minute of that
+quiet flight.
+Recovery: the last time the position error exceeds 5 cm.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+
+__all__ = ["compute_metrics", "edges", "recovery_time"]
+
+TOL_RECOVERY_M = 0.05
+
+
+def _vec(df: pd.DataFrame, base: str) -> np.ndarray:
+    return df[[f"{base}_x", f"{base}_y", f"{base}_z"]].to_numpy()
+
+
+def edges(flag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Indices of rising and falling edges of a boolean series."""
+    f = np.asarray(flag, dtype=bool).astype(int)
+    d = np.diff(np.concatenate([[0], f, [0]]))
+    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def recovery_time(t: np.ndarray, err: np.ndarray, tol: float = TOL_RECOVERY_M) -> float:
+    """Time (s) after which ``err`` stays below ``tol``; ``t[0]`` if always below, inf if never."""
+    above = np.flatnonzero(err > tol)
+    if above.size == 0:
+        return float(t[0])
+    if above[-1] == len(t) - 1:
+        return math.inf
+    return float(t[above[-1] + 1])
+
+
+def _rmse(e: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.sum(e * e, axis=-1)))) if e.size else math.nan
+
+
+def _maxerr(e: np.ndarray) -> float:
+    return float(np.max(np.linalg.norm(e, axis=-1))) if e.size else math.nan
+
+
+def _rise_time(t, est, true, onset, frac=1 - math.exp(-1)):
+    """First time after ``onset`` the estimate's projection on the truth reaches ``frac`` of it."""
+    k0 = int(np.searchsorted(t, onset))
+    for k in range(k0, len(t)):
+        n = np.linalg.norm(true[k])
+        if n > 1e-9 and est[k] @ true[k] / n >= frac * n:
+            return float(t[k] - onset)
+    return math.nan
+
+
+def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
+    """Metrics of one run (flat dict, JSON-ready; NaN where not applicable)."""
+    t = log["t"].to_numpy()
+    dt = float(t[1] - t[0]) if len(t) > 1 else cfg.dt_control
+    f_t, f_e = _vec(log, "true_f_ext_W"), _vec(log, "est_f_ext_W")
+    m_t, m_e = _vec(log, "true_m_ext_B"), _vec(log, "est_m_ext_B")
+    K = min(min(cfg.estimator_gains.k_f), min(cfg.estimator_gains.k_m))
+    settle = 3.0 / K
+    dist = log["true_disturbed"].to_numpy()
+    ok = np.ones(len(t), dtype=bool)
+    r, f = edges(dist)
+    marks = np.concatenate([r, f])
+    for k in marks:
+        ok &= ~((t >= t[min(k, len(t) - 1)]) & (t < t[min(k, len(t) - 1)] + settle))
+    m = {
+        "duration_s": float(t[-1] + dt),
+        "estimator": info.get("estimator"),
+        "vehicle": info.get("vehicle"),
+        "plant": info.get("plant"),
+        "settle_window_s": settle,
+        "force_rmse_N": _rmse((f_e - f_t)[ok]),
+        "force_max_err_N": _maxerr((f_e - f_t)[ok]),
+        "torque_rmse_Nm": _rmse((m_e - m_t)[ok]),
+        "torque_max_err_Nm": _maxerr((m_e - m_t)[ok]),
+        "force_rmse_all_N": _rmse(f_e - f_t),
+        "torque_rmse_all_Nm": _rmse(m_e - m_t),
+    }
+    if r.size:
+        t0 = t[r[0]]
+        m["force_rise_time_63_s"] = _rise_time(t, f_e, f_t, t0)
+        m["torque_rise_time_63_s"] = _rise_time(t, m_e, m_t, t0)
+    else:
+        m["force_rise_time_63_s"] = math.nan
+        m["torque_rise_time_63_s"] = math.nan
+
+    p_t = _vec(log, "true_p_W")
+    p_r = _vec(log, "ref_p_W")
+    err = np.linalg.norm(p_t - p_r, axis=-1)
+    m["position_rmse_m"] = float(np.sqrt(np.mean(err**2)))
+    m["position_max_err_m"] = float(np.max(err))
+    m["position_final_err_m"] = float(err[-1])
+    m["recovery_time_s"] = recovery_time(t, err)
+    if f.size:
+        t_end = float(t[f[-1] - 1] + dt) if f[-1] < len(t) else float(t[-1] + dt)
+    else:
+        t_end = math.nan
+    m["disturbance_end_s"] = t_end
+
+    contact = log["true_contact"].to_numpy()
+    cr, _ = edges(contact)
+    quiet = ~dist & ok
+    undist_min = quiet.sum() * dt / 60.0
+    for name in sorted({c[4:-5] for c in log.columns if c.startswith("det_") and c.endswith("_flag")}):
+        flag = log[f"det_{name}_flag"].to_numpy()
+        lat = []
+        for k in cr:
+            hit = np.flatnonzero(flag[k:k + int(round(1.0 / dt)) + 1])
+            lat.append(float(hit[0] * dt) if hit.size else math.inf)
+        fr, _ = edges(flag & quiet)
+        first_onset = t[r[0]] if r.size else math.inf
+        m[f"{name}_detection_latency_s"] = max(lat) if lat else math.nan
+        m[f"{name}_detection_latencies_s"] = lat
+        m[f"{name}_true_positive_samples"] = int(np.sum(flag & dist))
+        m[f"{name}_false_positive_samples"] = int(np.sum(flag & quiet))
+        m[f"{name}_false_alarm_events"] = int(fr.size)
+        m[f"{name}_false_alarms_per_min"] = float(fr.size / undist_min) if undist_min > 0 else math.nan
+        m[f"{name}_detected_before_onset"] = bool(np.any(flag[t < first_onset]))
+        m[f"{name}_recall"] = float(np.mean(flag[dist])) if dist.any() else math.nan
+    m["wall_time_s"] = float(info.get("wall_time_s", math.nan))
+    m["wall_s_per_sim_s"] = m["wall_time_s"] / m["duration_s"]
+    m["realtime_factor"] = m["duration_s"] / m["wall_time_s"] if m["wall_time_s"] > 0 else math.nan
+    return m

@@ -1,0 +1,104 @@
+"""Running scenarios end to end: simulate, check, and write log, metrics and figures."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from .atomic import atomic_path, write_json
+from .scenarios import Scenario, find_scenario, list_scenarios, load_scenario
+from .simulation import SimResult, simulate
+
+__all__ = ["RunOutput", "run_scenario", "evaluate_checks", "write_run", "paper_scenarios"]
+
+
+@dataclass
+class RunOutput:
+    scenario: Scenario
+    result: SimResult
+    checks: dict
+    out_dir: Path | None
+    files: dict
+
+
+def evaluate_checks(sc: Scenario, metrics: dict, detector: str = "chi2") -> dict:
+    """Pass/fail of the scenario's ``[checks]`` against the run's metrics."""
+    c = sc.checks
+    out = {}
+    if c.recover_by is not None:
+        out["recovered"] = bool(metrics["recovery_time_s"] <= c.recover_by)
+    if c.detect_within is not None:
+        lat = metrics.get(f"{detector}_detection_latencies_s", [])
+        out["detected_in_time"] = bool(lat) and all(x <= c.detect_within for x in lat)
+    if c.no_detection_before_onset:
+        out["no_detection_before_onset"] = not metrics[f"{detector}_detected_before_onset"]
+    out["all_passed"] = all(out.values())
+    return out
+
+
+def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
+              fmt: str = "parquet", figures: bool = True) -> dict:
+    """Write ``log.<fmt>``, ``metrics.json`` and the figures into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {}
+    log_path = out_dir / f"log.{fmt}"
+    with atomic_path(log_path) as tmp:
+        if fmt == "parquet":
+            res.log.to_parquet(tmp, index=False)
+        else:
+            res.log.to_csv(tmp, index=False, float_format="%.9g")
+    files["log"] = log_path
+    if res.physics is not None:
+        p = out_dir / f"truth_physics.{fmt}"
+        with atomic_path(p) as tmp:
+            if fmt == "parquet":
+                res.physics.to_parquet(tmp, index=False)
+            else:
+                res.physics.to_csv(tmp, index=False, float_format="%.9g")
+        files["truth_physics"] = p
+    metrics = dict(res.metrics)
+    metrics["scenario"] = sc.name
+    metrics["paper"] = sc.paper
+    metrics["seed"] = sc.sim.seed
+    metrics["checks"] = checks
+    files["metrics"] = write_json(out_dir / "metrics.json", metrics)
+    if figures:
+        from .plots import save_run_figures
+
+        title = f"{sc.name} ({res.metrics['estimator']}, {res.metrics['vehicle']})"
+        files.update(save_run_figures(res.log, out_dir, title=title))
+    return files
+
+
+def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | None = None,
+                 seed: int | None = None, fmt: str = "parquet", figures: bool = True,
+                 progress=None, log_physics: bool = False, **overrides) -> RunOutput:
+    """Load, simulate and (if ``out_dir``) write one scenario."""
+    sc = path_or_name if isinstance(path_or_name, Scenario) else load_scenario(find_scenario(path_or_name))
+    if seed is not None:
+        sc = sc.with_seed(seed)
+    cfg = sc.build_config(estimator=estimator, log_physics=log_physics, **overrides)
+    res = simulate(sc.build_vehicle(), sc.build_trajectory(), sc.build_disturbances(), cfg,
+                   progress=progress)
+    checks = evaluate_checks(sc, res.metrics)
+    files = write_run(sc, res, checks, out_dir, fmt, figures) if out_dir is not None else {}
+    return RunOutput(sc, res, checks, out_dir, files)
+
+
+def paper_scenarios() -> list[Path]:
+    """The seed paper's experiments (scenarios tagged ``paper``)."""
+    return [p for p in list_scenarios() if "paper" in load_scenario(p).tags]
+
+
+def fmt_num(x, nd=3) -> str:
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int | float):
+        if isinstance(x, float) and math.isinf(x):
+            return "∞"
+        if isinstance(x, float) and math.isnan(x):
+            return "—"
+        return f"{x:.{nd}g}"
+    return str(x)

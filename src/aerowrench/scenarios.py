@@ -1,0 +1,368 @@
+"""Scenario files (TOML), validated on load: a wrong field, unit or value is an error naming it.
+
+A scenario holds the vehicle, the simulation settings, the reference
+trajectory, the disturbances and the checks its run must pass. Units are SI
+and fixed per field (documented in ``docs/scenarios.md``); a field given as a
+string with a unit, such as ``"5 N"``, is rejected with the field's unit.
+Random draws (band-limited profiles, random directions) take their seed from
+the disturbance's own ``seed`` combined with ``[sim].seed``, so ``--seed``
+varies every random element of a run reproducibly.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from . import disturbances as dist
+from . import trajectories as traj
+from .control import ControllerGains
+from .errors import ParameterError, ScenarioError
+from .estimation import ESTIMATORS, EstimatorGains
+from .sensors import SENSOR_PRESETS
+from .simulation import SimConfig
+from .vehicle import PRESETS, VehicleParams, get_preset, replace
+
+__all__ = ["Scenario", "load_scenario", "scenario_dir", "list_scenarios", "find_scenario"]
+
+Vec3 = tuple[float, float, float]
+
+
+class _M(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class VehicleSpec(_M):
+    preset: str = "seed"
+    file: str | None = None
+    mass: float | None = Field(None, gt=0, description="kg")
+    note: str = ""
+
+    @field_validator("preset")
+    @classmethod
+    def _known(cls, v):
+        if v not in PRESETS:
+            raise ValueError(f"unknown preset {v!r}; known: {', '.join(PRESETS)}")
+        return v
+
+
+class SimSpec(_M):
+    duration: float = Field(20.0, gt=0, le=3600, description="s")
+    dt_physics: float = Field(1e-3, ge=1e-5, le=0.01, description="s")
+    dt_control: float = Field(1e-2, ge=1e-4, le=0.1, description="s")
+    estimator: str = "hybrid"
+    sensors: str = "realistic"
+    seed: int = 0
+    compensate: bool = True
+    k_f: float = Field(2.0, gt=0, description="1/s")
+    k_m: float = Field(6.0, gt=0, description="1/s")
+    initial_position: Vec3 | None = None
+    false_alarm_rate: float = Field(1.0 / 3600.0, gt=0, description="1/s")
+
+    @field_validator("estimator")
+    @classmethod
+    def _est(cls, v):
+        if v not in ESTIMATORS:
+            raise ValueError(f"unknown estimator {v!r}; known: {', '.join(ESTIMATORS)}")
+        return v
+
+    @field_validator("sensors")
+    @classmethod
+    def _sens(cls, v):
+        if v not in SENSOR_PRESETS:
+            raise ValueError(f"unknown sensor preset {v!r}; known: {', '.join(SENSOR_PRESETS)}")
+        return v
+
+
+class ControllerSpec(_M):
+    kp: tuple[float, float, float] | float = Field((2.0, 2.0, 4.0), description="1/s²")
+    kv: tuple[float, float, float] | float = Field((4.0, 4.0, 8.0), description="1/s")
+    kR: tuple[float, float, float] | float = Field(100.0, description="1/s² per unit inertia")
+    kw: tuple[float, float, float] | float = Field(60.0, description="1/s per unit inertia")
+    max_tilt: float = Field(1.0471975511965976, gt=0, lt=1.5707963267948966, description="rad")
+    note: str = ""
+
+
+class HoverSpec(_M):
+    type: Literal["hover"]
+    position: Vec3 = (0.0, 0.0, -1.0)
+    yaw: float = 0.0
+
+
+class HelixSpec(_M):
+    type: Literal["helix"]
+    radius: float = Field(1.0, ge=0)
+    omega: float = 1.0
+    z0: float = 0.2
+    climb_rate: float = 0.2
+    yaw: float = 0.0
+
+
+class LemniscateSpec(_M):
+    type: Literal["lemniscate"]
+    a: float = Field(1.0, gt=0)
+    period: float = Field(10.0, gt=0)
+    altitude: float = 1.0
+    yaw: float = 0.0
+
+
+TrajectorySpec = Annotated[HoverSpec | HelixSpec | LemniscateSpec, Field(discriminator="type")]
+
+
+class ConstantP(_M):
+    type: Literal["constant"]
+    value: float = 1.0
+
+
+class BoxP(_M):
+    type: Literal["box"]
+    start: float = Field(0.0, ge=0)
+    end: float = math.inf
+
+
+class PulseP(_M):
+    type: Literal["pulse"]
+    start: float = Field(0.0, ge=0)
+    width: float = Field(0.1, gt=0, le=2.0)
+
+
+class PiecewiseP(_M):
+    type: Literal["piecewise"]
+    times: list[float] = Field(min_length=2)
+    values: list[float] = Field(min_length=2)
+
+
+class RandomP(_M):
+    type: Literal["random"]
+    start: float = Field(0.0, ge=0)
+    end: float = math.inf
+    mean: float = 0.0
+    std: float = Field(1.0, ge=0)
+    cutoff_hz: float = Field(1.0, gt=0, le=100)
+    seed: int = 0
+    clip: tuple[float, float] = (-math.inf, math.inf)
+
+
+ProfileSpec = Annotated[ConstantP | BoxP | PulseP | PiecewiseP | RandomP, Field(discriminator="type")]
+
+
+class RandomDirection(_M):
+    seed: int = 0
+    magnitude: float = Field(1.0, gt=0, description="N or N·m")
+    horizontal: bool = False
+
+
+class ForceSpec(_M):
+    type: Literal["force"]
+    kind: Literal["contact", "wind"] = "contact"
+    vector: Vec3 | None = Field(None, description="N at profile gain 1")
+    random_direction: RandomDirection | None = None
+    point: Vec3 = Field((0.0, 0.0, 0.0), description="m, body FRD")
+    frame: Literal["W", "B"] = "W"
+    profile: list[ProfileSpec] = Field(min_length=1)
+    note: str = ""
+
+
+class TorqueSpec(_M):
+    type: Literal["torque"]
+    kind: Literal["contact", "wind"] = "wind"
+    vector: Vec3 = Field(description="N·m at profile gain 1, body frame")
+    profile: list[ProfileSpec] = Field(min_length=1)
+    note: str = ""
+
+
+class PayloadSpec(_M):
+    type: Literal["payload"]
+    mass: float = Field(gt=0, le=50, description="kg")
+    point: Vec3 = Field(description="m, body FRD")
+    start: float = Field(0.0, ge=0)
+    end: float = math.inf
+    note: str = ""
+
+
+DisturbanceSpec = Annotated[ForceSpec | TorqueSpec | PayloadSpec, Field(discriminator="type")]
+
+
+class ChecksSpec(_M):
+    recover_by: float | None = Field(None, gt=0, description="s: back within 5 cm and staying")
+    detect_within: float | None = Field(None, gt=0, description="s after each contact onset")
+    no_detection_before_onset: bool = True
+
+
+class Scenario(_M):
+    """A validated scenario (the TOML file's content)."""
+
+    name: str
+    description: str = ""
+    paper: str = ""
+    tags: list[str] = []
+    vehicle: VehicleSpec = VehicleSpec()
+    sim: SimSpec = SimSpec()
+    controller: ControllerSpec = ControllerSpec()
+    trajectory: TrajectorySpec = HoverSpec(type="hover")
+    disturbance: list[DisturbanceSpec] = []
+    checks: ChecksSpec = ChecksSpec()
+
+    # builders ---------------------------------------------------------------
+    def build_vehicle(self) -> VehicleParams:
+        v = self.vehicle
+        if v.file:
+            from .io.identify import read_vehicle_file
+
+            veh = read_vehicle_file(v.file)
+        else:
+            veh = get_preset(v.preset)
+        if v.mass is not None:
+            veh = replace(veh, mass=v.mass)
+        return veh
+
+    def build_trajectory(self):
+        t = self.trajectory
+        d = t.model_dump(exclude={"type"})
+        return {"hover": traj.Hover, "helix": traj.Helix, "lemniscate": traj.Lemniscate}[t.type](**d)
+
+    def _seed(self, s: int) -> int:
+        return int(np.random.SeedSequence([s, self.sim.seed]).generate_state(1)[0])
+
+    def _profile(self, specs) -> dist.Profile:
+        out = []
+        for p in specs:
+            if p.type == "constant":
+                out.append(dist.Constant(p.value))
+            elif p.type == "box":
+                out.append(dist.Box(p.start, p.end))
+            elif p.type == "pulse":
+                out.append(dist.HalfSinePulse(p.start, p.width))
+            elif p.type == "piecewise":
+                out.append(dist.PiecewiseLinear(tuple(p.times), tuple(p.values)))
+            elif p.type == "random":
+                out.append(dist.BandLimitedRandom(p.start, p.end, p.mean, p.std, p.cutoff_hz,
+                                                  self._seed(p.seed), clip=tuple(p.clip)))
+        return out[0] if len(out) == 1 else dist.Product(tuple(out))
+
+    def build_disturbances(self) -> list:
+        items = []
+        for i, d in enumerate(self.disturbance):
+            where = f"disturbance[{i}]"
+            try:
+                if d.type == "force":
+                    if (d.vector is None) == (d.random_direction is None):
+                        raise ParameterError(where, "give exactly one of 'vector' and 'random_direction'")
+                    if d.vector is not None:
+                        vec = d.vector
+                    else:
+                        rd = d.random_direction
+                        rng = np.random.default_rng(self._seed(rd.seed))
+                        u = rng.standard_normal(3)
+                        if rd.horizontal:
+                            u[2] = 0.0
+                        vec = tuple(rd.magnitude * u / np.linalg.norm(u))
+                    items.append(dist.PointForce(vec, d.point, self._profile(d.profile), d.frame, d.kind))
+                elif d.type == "torque":
+                    items.append(dist.Torque(d.vector, self._profile(d.profile), d.kind))
+                else:
+                    items.append(dist.Payload(d.mass, d.point, d.start, d.end))
+            except ParameterError as e:
+                raise ScenarioError(f"{self.name}: {where}: {e}") from None
+        return items
+
+    def build_config(self, estimator: str | None = None, seed: int | None = None,
+                     **overrides) -> SimConfig:
+        s = self.sim
+        c = self.controller
+        try:
+            cg = ControllerGains(kp=c.kp, kv=c.kv, kR=c.kR, kw=c.kw, max_tilt=c.max_tilt,
+                                 compensate_force=s.compensate, compensate_torque=s.compensate)
+        except ParameterError as e:
+            raise ScenarioError(f"{self.name}: controller: {e}") from None
+        kw = dict(
+            duration=s.duration, dt_physics=s.dt_physics, dt_control=s.dt_control,
+            estimator=estimator or s.estimator, estimator_gains=EstimatorGains(s.k_f, s.k_m),
+            controller_gains=cg, sensors=SENSOR_PRESETS[s.sensors],
+            seed=s.seed if seed is None else seed, initial_position=s.initial_position,
+            false_alarm_rate=s.false_alarm_rate,
+        )
+        kw.update(overrides)
+        try:
+            return SimConfig(**kw)
+        except ParameterError as e:
+            raise ScenarioError(f"{self.name}: sim: {e}") from None
+
+    def with_seed(self, seed: int) -> Scenario:
+        """The same scenario with ``[sim].seed`` replaced (every random draw changes)."""
+        return self.model_copy(update={"sim": self.sim.model_copy(update={"seed": seed})})
+
+
+def _fmt_error(path: str, e: ValidationError) -> str:
+    lines = [f"{path}: invalid scenario ({e.error_count()} error(s))"]
+    for err in e.errors():
+        loc = ".".join(str(x) for x in err["loc"] if not (isinstance(x, str) and x in (
+            "hover", "helix", "lemniscate", "constant", "box", "pulse", "piecewise", "random",
+            "force", "torque", "payload")))
+        msg = err["msg"]
+        if err["type"] == "extra_forbidden":
+            msg = "unknown field"
+        elif isinstance(err.get("input"), str) and err["type"].startswith(("float", "int")):
+            desc = ""
+            msg += f" (give a plain number in SI units{desc}, got {err['input']!r})"
+        lines.append(f"  {loc}: {msg}")
+    return "\n".join(lines)
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file; every problem is a :class:`ScenarioError` naming the field."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError(f"{path}: cannot read: {e.strerror or e}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    data.setdefault("name", path.stem)
+    try:
+        sc = Scenario.model_validate(data)
+    except ValidationError as e:
+        raise ScenarioError(_fmt_error(str(path), e)) from None
+    # build once so that value errors inside the physics objects surface at load time
+    try:
+        sc.build_vehicle()
+        sc.build_trajectory()
+        sc.build_disturbances()
+        sc.build_config()
+    except ParameterError as e:
+        raise ScenarioError(f"{path}: {e}") from None
+    return sc
+
+
+def scenario_dir() -> Path:
+    """The repository's ``scenarios/`` folder (``AEROWRENCH_SCENARIOS`` overrides)."""
+    import os
+
+    env = os.environ.get("AEROWRENCH_SCENARIOS")
+    if env:
+        return Path(env)
+    return Path(__file__).resolve().parents[2] / "scenarios"
+
+
+def list_scenarios() -> list[Path]:
+    """Scenario files shipped with the repository, sorted by name."""
+    return sorted(scenario_dir().glob("*.toml"))
+
+
+def find_scenario(name_or_path: str) -> Path:
+    """A scenario by file path or by name (``exp1_wind_hover``)."""
+    p = Path(name_or_path)
+    if p.suffix == ".toml" or p.exists():
+        return p
+    cand = scenario_dir() / f"{name_or_path}.toml"
+    if cand.exists():
+        return cand
+    names = ", ".join(q.stem for q in list_scenarios())
+    raise ScenarioError(f"no scenario {name_or_path!r}; known: {names}")

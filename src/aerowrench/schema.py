@@ -1,0 +1,94 @@
+"""Column schema of aerowrench time logs (simulated runs and real-log estimates alike).
+
+One row per control step. Vector columns are split per component with the
+suffix ``_x``/``_y``/``_z`` (quaternions ``_w``/``_x``/``_y``/``_z``, rotors
+``_0`` … ``_{n-1}``). Prefixes say where a column comes from:
+
+``true_``  ground truth kept by the simulation harness (absent for real logs)
+``ref_``   reference trajectory given to the controller
+``meas_``  sensor measurements, the only inputs an estimator sees
+``cmd_``   controller commands
+``est_``   estimator outputs
+``det_``   contact detectors: ``det_<name>_stat``, ``det_<name>_threshold``, ``det_<name>_flag``
+
+The ``meas_*`` columns plus ``t`` are also the input schema of
+``aerowrench estimate`` for CSV / Parquet logs (SPEC §1 frames: world NED,
+body FRD, quaternion (w, x, y, z) mapping body to world).
+"""
+
+from __future__ import annotations
+
+XYZ = ("x", "y", "z")
+WXYZ = ("w", "x", "y", "z")
+
+#: (base name, components, unit, description). Rotor columns use components ``"rotors"``.
+COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
+    ("t", (), "s", "time since the start of the run"),
+    ("true_p_W", XYZ, "m", "true position of the CoM, world NED"),
+    ("true_v_W", XYZ, "m/s", "true velocity of the CoM, world NED"),
+    ("true_q_WB", WXYZ, "1", "true attitude quaternion body->world"),
+    ("true_w_B", XYZ, "rad/s", "true body angular rates, body FRD"),
+    ("true_omega", "rotors", "rad/s", "true rotor speeds"),
+    ("true_f_ext_W", XYZ, "N", "true external force at the CoM, world frame"),
+    ("true_m_ext_B", XYZ, "N·m", "true external torque about the CoM, body frame"),
+    ("true_f_contact_W", XYZ, "N", "contact part of the true external force, world frame"),
+    ("true_m_contact_B", XYZ, "N·m", "contact part of the true external torque, body frame"),
+    ("true_contact", (), "bool", "a contact disturbance acts at this step"),
+    ("true_disturbed", (), "bool", "any external wrench (contact, wind force, payload) acts"),
+    ("ref_p_W", XYZ, "m", "reference position, world NED"),
+    ("ref_v_W", XYZ, "m/s", "reference velocity, world NED"),
+    ("ref_a_W", XYZ, "m/s²", "reference acceleration, world NED"),
+    ("ref_yaw", (), "rad", "reference yaw"),
+    ("meas_acc_B", XYZ, "m/s²", "accelerometer specific force at the CoM, body FRD"),
+    ("meas_gyro_B", XYZ, "rad/s", "gyroscope body rates, body FRD"),
+    ("meas_omega", "rotors", "rad/s", "measured rotor speeds"),
+    ("meas_p_W", XYZ, "m", "state-estimate position, world NED"),
+    ("meas_v_W", XYZ, "m/s", "state-estimate velocity, world NED"),
+    ("meas_q_WB", WXYZ, "1", "state-estimate attitude body->world"),
+    ("cmd_thrust", (), "N", "commanded collective thrust"),
+    ("cmd_m_B", XYZ, "N·m", "commanded body torque (before allocation)"),
+    ("cmd_omega", "rotors", "rad/s", "rotor speed commands after allocation and saturation"),
+    ("est_f_ext_W", XYZ, "N", "estimated external force, world frame"),
+    ("est_m_ext_B", XYZ, "N·m", "estimated external torque, body frame"),
+]
+
+
+def expand(base: str, comps: tuple[str, ...] | str, n_rotors: int) -> list[str]:
+    """Column names of one schema entry."""
+    if comps == "rotors":
+        return [f"{base}_{i}" for i in range(n_rotors)]
+    if not comps:
+        return [base]
+    return [f"{base}_{c}" for c in comps]
+
+
+def columns(n_rotors: int, prefixes: tuple[str, ...] | None = None) -> list[str]:
+    """All fixed column names for a vehicle with ``n_rotors`` rotors (detector columns excluded)."""
+    out: list[str] = []
+    for base, comps, _, _ in COLUMNS:
+        if prefixes is None or base == "t" or base.startswith(prefixes):
+            out += expand(base, comps, n_rotors)
+    return out
+
+
+def detector_columns(name: str) -> list[str]:
+    """The three columns a detector called ``name`` writes."""
+    return [f"det_{name}_stat", f"det_{name}_threshold", f"det_{name}_flag"]
+
+
+def markdown_table() -> str:
+    """The schema as a Markdown table (docs/log-schema.md is generated from it)."""
+    lines = ["| column | unit | meaning |", "|---|---|---|"]
+    for base, comps, unit, desc in COLUMNS:
+        if comps == "rotors":
+            name = f"`{base}_0` … `{base}_{{n-1}}`"
+        elif comps:
+            name = f"`{base}_{{{','.join(comps)}}}`"
+        else:
+            name = f"`{base}`"
+        lines.append(f"| {name} | {unit} | {desc} |")
+    lines.append("| `det_<name>_stat` | — | detector test statistic (seed: ‖m_B − m̂_ext‖ in N·m; "
+                 "chi2: Mahalanobis d² of the normalised residual) |")
+    lines.append("| `det_<name>_threshold` | — | detector threshold in the units of its statistic |")
+    lines.append("| `det_<name>_flag` | bool | contact declared at this step |")
+    return "\n".join(lines)

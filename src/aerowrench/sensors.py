@@ -1,0 +1,197 @@
+"""Sensor models and the measurement record estimators consume (SPEC §1, §4).
+
+Estimators see only :class:`Measurement` objects, never the plant's truth.
+
+Noise figures of :data:`REALISTIC` (a small quadrotor with a MEMS IMU and an
+EKF state estimate):
+
+- accelerometer / gyroscope white noise densities 1.86e-3 m/s²/√Hz and
+  1.87e-4 rad/s/√Hz: the ADIS16448 figures used by PX4's and RotorS' Gazebo
+  IMU plugins; the per-sample standard deviation is ``density·sqrt(rate)``;
+- turn-on biases after calibration 0.02 m/s² and 1e-3 rad/s (1-sigma per
+  axis), an order of magnitude below the uncalibrated turn-on figures of that
+  datasheet;
+- rotor speed 5 rad/s (1-sigma): ESC electrical-rpm telemetry quantisation at
+  100 Hz;
+- state estimate position 1 cm, velocity 2 cm/s, attitude 0.2° (1-sigma):
+  an EKF fusing a motion-capture or RTK fix.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .errors import ParameterError
+from .rotations import quat_exp, quat_mul
+
+__all__ = ["Measurement", "SensorParams", "PERFECT", "REALISTIC", "SensorModel", "SENSOR_PRESETS"]
+
+
+@dataclass(frozen=True)
+class Measurement:
+    """One sample of everything a vehicle measures.
+
+    Attributes
+    ----------
+    t : float
+        Time (s).
+    acc_B : array, shape (..., 3)
+        Accelerometer specific force at the CoM, body FRD (m/s²); at hover
+        about ``(0, 0, -g)``.
+    gyro_B : array, shape (..., 3)
+        Body angular rates, body FRD (rad/s).
+    omega : array, shape (..., n)
+        Rotor speeds (rad/s). For logs with only motor commands, the
+        equivalent speeds ``sqrt(T_i / k_f)`` of the vehicle's thrust model.
+    p_W, v_W : array, shape (..., 3)
+        State-estimate position (m) and velocity (m/s), world NED.
+    q_WB : array, shape (..., 4)
+        State-estimate attitude, unit quaternion (w, x, y, z), body to world.
+    power : array, shape (..., n), optional
+        Electrical power per motor (W), where measured.
+    """
+
+    t: float
+    acc_B: np.ndarray
+    gyro_B: np.ndarray
+    omega: np.ndarray
+    p_W: np.ndarray
+    v_W: np.ndarray
+    q_WB: np.ndarray
+    power: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class SensorParams:
+    """Noise and bias of every sensor (1-sigma, per axis), validated on creation.
+
+    Parameters
+    ----------
+    accel_noise_density : float
+        Accelerometer white noise (m/s²/√Hz).
+    accel_bias : float
+        Accelerometer constant bias drawn per run (m/s²).
+    gyro_noise_density : float
+        Gyroscope white noise (rad/s/√Hz).
+    gyro_bias : float
+        Gyroscope constant bias drawn per run (rad/s).
+    omega_noise : float
+        Rotor speed white noise (rad/s).
+    pos_noise, vel_noise : float
+        State-estimate position (m) and velocity (m/s) white noise.
+    att_noise : float
+        State-estimate attitude white noise, a rotation angle per axis (rad).
+    name : str
+    """
+
+    accel_noise_density: float = 0.0
+    accel_bias: float = 0.0
+    gyro_noise_density: float = 0.0
+    gyro_bias: float = 0.0
+    omega_noise: float = 0.0
+    pos_noise: float = 0.0
+    vel_noise: float = 0.0
+    att_noise: float = 0.0
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        for f in self.__dataclass_fields__:
+            if f == "name":
+                continue
+            v = getattr(self, f)
+            if not (isinstance(v, int | float) and math.isfinite(v)) or v < 0:
+                raise ParameterError(f"SensorParams.{f}", f"must be a finite value >= 0, got {v!r}")
+
+    def sample_std(self, dt: float) -> dict[str, float]:
+        """Per-sample white-noise standard deviations at sample period ``dt`` (s)."""
+        rate = 1.0 / dt
+        return {
+            "acc": self.accel_noise_density * math.sqrt(rate),
+            "gyro": self.gyro_noise_density * math.sqrt(rate),
+            "omega": self.omega_noise,
+            "pos": self.pos_noise,
+            "vel": self.vel_noise,
+            "att": self.att_noise,
+        }
+
+
+PERFECT = SensorParams(name="perfect")
+REALISTIC = SensorParams(
+    accel_noise_density=1.86e-3,
+    accel_bias=0.02,
+    gyro_noise_density=1.87e-4,
+    gyro_bias=1e-3,
+    omega_noise=5.0,
+    pos_noise=0.01,
+    vel_noise=0.02,
+    att_noise=math.radians(0.2),
+    name="realistic",
+)
+SENSOR_PRESETS = {"perfect": PERFECT, "realistic": REALISTIC}
+
+
+class SensorModel:
+    """Draws measurements from the truth with seeded noise and per-run biases.
+
+    Parameters
+    ----------
+    params : SensorParams
+    n_rotors : int
+    seed : int
+        Seed of the noise generator; biases are drawn at construction.
+    """
+
+    def __init__(self, params: SensorParams, n_rotors: int, seed: int = 0):
+        self.params = params
+        self.n_rotors = n_rotors
+        self.rng = np.random.default_rng(seed)
+        self.acc_bias = self.rng.normal(0.0, params.accel_bias, 3)
+        self.gyro_bias = self.rng.normal(0.0, params.gyro_bias, 3)
+
+    def measure(
+        self,
+        t: float,
+        dt: float,
+        p_W: np.ndarray,
+        v_W: np.ndarray,
+        q_WB: np.ndarray,
+        w_B: np.ndarray,
+        acc_B: np.ndarray,
+        omega: np.ndarray,
+    ) -> Measurement:
+        """One measurement of the true state.
+
+        Parameters
+        ----------
+        t, dt : float
+            Time and sample period (s).
+        p_W, v_W : array (3,)
+            True position (m) and velocity (m/s), world NED.
+        q_WB : array (4,)
+            True attitude (w, x, y, z).
+        w_B : array (3,)
+            True body rates (rad/s).
+        acc_B : array (3,)
+            True specific force at the CoM, body frame (m/s²).
+        omega : array (n,)
+            True rotor speeds (rad/s).
+        """
+        p = self.params
+        if p.name == "perfect":
+            return Measurement(t, acc_B.copy(), w_B.copy(), omega.copy(), p_W.copy(), v_W.copy(),
+                               q_WB.copy())
+        s = p.sample_std(dt)
+        n = self.rng.standard_normal(15 + self.n_rotors)
+        q = quat_mul(q_WB, quat_exp(s["att"] * n[12:15]))
+        return Measurement(
+            t,
+            acc_B + self.acc_bias + s["acc"] * n[0:3],
+            w_B + self.gyro_bias + s["gyro"] * n[3:6],
+            omega + s["omega"] * n[15:],
+            p_W + s["pos"] * n[6:9],
+            v_W + s["vel"] * n[9:12],
+            q,
+        )
