@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .errors import ParameterError
-from .rotations import quat_to_rotmat
+from .rotations import cross, quat_to_rotmat
 from .vehicle import VehicleParams, allocate
 
 __all__ = ["ControllerGains", "SEED_GAINS", "controller_step", "TrackingController"]
@@ -68,7 +68,8 @@ class ControllerGains:
         for f in ("kp", "kv", "kR", "kw"):
             object.__setattr__(self, f, _pos3(f, getattr(self, f)))
         if not (0 < self.max_tilt < math.pi / 2):
-            raise ParameterError("ControllerGains.max_tilt", f"must be in (0, π/2) rad, got {self.max_tilt!r}")
+            raise ParameterError("ControllerGains.max_tilt",
+                                 f"must be in (0, π/2) rad, got {self.max_tilt!r}")
         if not (0 < self.min_lift <= 1):
             raise ParameterError("ControllerGains.min_lift", f"must be in (0, 1], got {self.min_lift!r}")
 
@@ -138,15 +139,15 @@ def controller_step(
     thrust = np.maximum(-np.einsum("...i,...i->...", f_cmd, R[..., :, 2]), 0.0)
     b3 = -f_cmd / np.linalg.norm(f_cmd, axis=-1, keepdims=True)
     c1 = np.stack([np.cos(yaw_d), np.sin(yaw_d), np.zeros(np.shape(yaw_d))], axis=-1)
-    b2 = np.cross(b3, c1)
+    b2 = cross(b3, c1)
     b2 = b2 / np.linalg.norm(b2, axis=-1, keepdims=True)
-    b1 = np.cross(b2, b3)
+    b1 = cross(b2, b3)
     R_d = np.stack([b1, b2, b3], axis=-1)
     E = np.swapaxes(R_d, -1, -2) @ R
     E = E - np.swapaxes(E, -1, -2)
     e_R = 0.5 * np.stack([E[..., 2, 1], E[..., 0, 2], E[..., 1, 0]], axis=-1)
     Jw = w_B @ vehicle.J.T
-    m_B = (-kR * e_R - kw * w_B) @ vehicle.J.T + np.cross(w_B, Jw)
+    m_B = (-kR * e_R - kw * w_B) @ vehicle.J.T + cross(w_B, Jw)
     if gains.compensate_torque:
         m_B = m_B - m_hat_B
     omega_cmd, _ = allocate(thrust, m_B, vehicle)

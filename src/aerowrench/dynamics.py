@@ -30,7 +30,7 @@ import math
 import numba as nb
 import numpy as np
 
-from .rotations import quat_to_rotmat
+from .rotations import cross, quat_to_rotmat
 from .vehicle import VehicleParams, rotor_wrench
 
 __all__ = ["state_derivative", "external_wrench", "integrate", "RigidBodyPlant", "hover_state"]
@@ -52,7 +52,7 @@ def external_wrench(q_WB, F_W, F_B, P_B, M_B):
     R = quat_to_rotmat(q_WB)
     F_in_B = np.einsum("...ji,...dj->...di", R, F_W) + F_B
     f_W = F_W.sum(-2) + np.einsum("...ij,...j->...i", R, F_B.sum(-2))
-    m_B = np.cross(P_B, F_in_B).sum(-2) + M_B
+    m_B = cross(P_B, F_in_B).sum(-2) + M_B
     return f_W, m_B
 
 
@@ -81,7 +81,7 @@ def state_derivative(t, x, u, params: VehicleParams, f_ext_W=None, m_ext_B=None)
     acc[..., 2] += params.g
     if f_ext_W is not None:
         acc = acc + np.asarray(f_ext_W) / params.mass
-    tau = m_B - np.cross(w, w @ params.J.T)
+    tau = m_B - cross(w, w @ params.J.T)
     if m_ext_B is not None:
         tau = tau + np.asarray(m_ext_B)
     dw = tau @ params.J_inv.T

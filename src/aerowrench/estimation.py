@@ -39,7 +39,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .errors import ParameterError
-from .rotations import quat_to_rotmat
+from .rotations import cross, quat_to_rotmat
 from .sensors import Measurement
 from .vehicle import VehicleParams, rotor_wrench
 
@@ -125,7 +125,7 @@ def _known_terms(meas: Measurement, vehicle: VehicleParams, model_wrench):
     Jw = w @ vehicle.J.T
     kf = np.einsum("...ij,...j->...i", R, f_B)
     kf[..., 2] += vehicle.mass * vehicle.g
-    km = m_B - np.cross(w, Jw)
+    km = m_B - cross(w, Jw)
     if model_wrench is not None:
         fa, ma = model_wrench(meas)
         kf = kf + fa

@@ -53,7 +53,7 @@ def _maxerr(e: np.ndarray) -> float:
     return float(np.max(np.linalg.norm(e, axis=-1))) if e.size else math.nan
 
 
-def _rise_time(t, est, true, onset, frac=1 - math.exp(-1)):
+def _rise_time(t, est, true, onset, frac=0.6321205588285577):
     """First time after ``onset`` the estimate's projection on the truth reaches ``frac`` of it."""
     k0 = int(np.searchsorted(t, onset))
     for k in range(k0, len(t)):
