@@ -126,11 +126,12 @@ def _known_terms(meas: Measurement, vehicle: VehicleParams, model_wrench):
     kf = np.einsum("...ij,...j->...i", R, f_B)
     kf[..., 2] += vehicle.mass * vehicle.g
     km = m_B - cross(w, Jw)
+    fa = 0.0
     if model_wrench is not None:
         fa, ma = model_wrench(meas)
         kf = kf + fa
         km = km + ma
-    return R, f_B, m_B, Jw, kf, km
+    return R, f_B, m_B, Jw, kf, km, fa
 
 
 def estimator_update(
@@ -167,7 +168,7 @@ def estimator_update(
     if kind not in ESTIMATORS:
         raise ParameterError("estimator", f"unknown estimator {kind!r}; known: {', '.join(ESTIMATORS)}")
     a_f, a_m = gains.alphas(dt)
-    R, f_B, m_B, Jw, kf, km = _known_terms(meas, vehicle, model_wrench)
+    R, f_B, m_B, Jw, kf, km, f_model = _known_terms(meas, vehicle, model_wrench)
     m = vehicle.mass
     mv = m * meas.v_W
     f_hat, m_hat = state.f_W, state.m_B
@@ -178,7 +179,8 @@ def estimator_update(
             u_f = (mv - state.mv_W) / dt - 0.5 * (kf + state.kf_W)
             f_hat = f_hat + a_f * (u_f - f_hat)
     else:
-        u_f = np.einsum("...ij,...j->...i", R, m * meas.acc_B - f_B)
+        # the model's force is a known term on this path too
+        u_f = np.einsum("...ij,...j->...i", R, m * meas.acc_B - f_B) - f_model
         f_hat = f_hat + a_f * (u_f - f_hat)
     # torque
     if state.started:

@@ -6,8 +6,8 @@ estimator's own lag is excluded; its rise time is reported separately).
 Detection: the detectors of this issue flag any external wrench; latency is
 measured from each contact onset (``true_contact`` rising edge), false alarms
 are flags raised while no external wrench acts at all (``true_disturbed``
-false) outside the settling window after a disturbance ends (the estimate
-still decays then), counted as events (rising edges) per minute of that
+false) outside ``5/min(K)`` after a disturbance ends (the estimate still
+decays then), counted as events (rising edges) per minute of that
 quiet flight.
 Recovery: the last time the position error exceeds 5 cm.
 """
@@ -113,7 +113,11 @@ def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
 
     contact = log["true_contact"].to_numpy()
     cr, _ = edges(contact)
-    quiet = ~dist & ok
+    # the estimate decays for a few 1/K after a release: no false alarm, the release latency
+    quiet = ~dist.copy()
+    for k in f:
+        te = t[min(k, len(t) - 1)]
+        quiet &= ~((t >= te) & (t < te + 5.0 / K))
     undist_min = quiet.sum() * dt / 60.0
     for name in sorted({c[4:-5] for c in log.columns if c.startswith("det_") and c.endswith("_flag")}):
         flag = log[f"det_{name}_flag"].to_numpy()

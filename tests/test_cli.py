@@ -1,0 +1,57 @@
+"""The command line: outputs of a run, and bad input giving clear errors with a non-zero exit."""
+
+import json
+import subprocess
+import sys
+
+import pandas as pd
+
+from aerowrench.cli import main
+
+RUN = [sys.executable, "-m", "aerowrench.cli"]
+
+
+def test_list(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    assert "exp1_wind_hover" in out and "hybrid" in out
+
+
+def test_run_writes_log_metrics_figures(tmp_path):
+    out = tmp_path / "run"
+    assert main(["run", "exp6_impulse_hover", "--out", str(out), "--estimator", "momentum",
+                 "--seed", "3", "--format", "csv"]) == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["estimator"] == "momentum" and m["seed"] == 3
+    log = pd.read_csv(out / "log.csv")
+    assert len(log) == 1500 and "det_chi2_flag" in log.columns
+    for f in ("tracking", "wrench", "detection", "path3d"):
+        assert (out / f"{f}.png").stat().st_size > 10_000
+    assert not list(out.glob(".*")), "no temporary files left"
+
+
+def test_unknown_estimator_exits_nonzero():
+    r = subprocess.run(RUN + ["run", "exp1_wind_hover", "--estimator", "kalman"], capture_output=True,
+                       text=True)
+    assert r.returncode != 0 and "kalman" in r.stderr
+
+
+def test_malformed_scenario_exits_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[sim]\nduration = "long"\n')
+    r = subprocess.run(RUN + ["run", str(bad), "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2
+    assert "sim.duration" in r.stderr
+    assert not (tmp_path / "o").exists(), "nothing written for a bad scenario"
+
+
+def test_invalid_preset_value_exits_2(tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[vehicle]\npreset = "seed"\nmass = 0.0\n')
+    r = subprocess.run(RUN + ["run", str(bad)], capture_output=True, text=True)
+    assert r.returncode == 2 and "vehicle.mass" in r.stderr
+
+
+def test_unknown_scenario_exits_2():
+    r = subprocess.run(RUN + ["run", "no_such_thing"], capture_output=True, text=True)
+    assert r.returncode == 2 and "no scenario" in r.stderr
