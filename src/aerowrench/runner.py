@@ -48,7 +48,7 @@ def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
         if fmt == "parquet":
             res.log.to_parquet(tmp, index=False)
         else:
-            res.log.to_csv(tmp, index=False, float_format="%.9g")
+            res.log.to_csv(tmp, index=False, float_format="%.17g")
     files["log"] = log_path
     if res.physics is not None:
         p = out_dir / f"truth_physics.{fmt}"
@@ -56,7 +56,7 @@ def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
             if fmt == "parquet":
                 res.physics.to_parquet(tmp, index=False)
             else:
-                res.physics.to_csv(tmp, index=False, float_format="%.9g")
+                res.physics.to_csv(tmp, index=False, float_format="%.17g")
         files["truth_physics"] = p
     metrics = dict(res.metrics)
     metrics["scenario"] = sc.name

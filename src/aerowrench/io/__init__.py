@@ -1,0 +1,73 @@
+"""Real flight logs: PX4 ULog and CSV/Parquet readers, vehicle identification.
+
+Conventions (SPEC §1): SI units, world NED, body FRD, quaternion (w, x, y, z)
+body to world, thrust along -z_B.
+
+- :class:`MeasurementLog`, :func:`read_table`, :func:`write_table`
+  (:mod:`aerowrench.io.tabular`): the CSV/Parquet schema of
+  :mod:`aerowrench.schema` (``t`` + ``meas_*`` columns).
+- :func:`read_ulog`, :func:`vehicle_from_px4_params`
+  (:mod:`aerowrench.io.ulog`): PX4 logs on the IMU clock.
+- :func:`identify`, :func:`write_vehicle_file`, :func:`read_vehicle_file`
+  (:mod:`aerowrench.io.identify`): thrust (and drag) model from hover and
+  forward-flight segments; TOML vehicle files.
+- :func:`read_log`: either reader, chosen by the file extension.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from ..errors import LogError
+from .identify import (
+    IdentificationResult,
+    find_hover_segments,
+    identify,
+    read_vehicle_file,
+    write_vehicle_file,
+)
+from .tabular import MeasurementLog, log_from_frame, log_to_frame, read_table, write_table
+from .ulog import MASS_NORMALISED_TAG, read_ulog, vehicle_from_px4_params
+
+__all__ = [
+    "MeasurementLog",
+    "read_table",
+    "write_table",
+    "log_from_frame",
+    "log_to_frame",
+    "read_ulog",
+    "vehicle_from_px4_params",
+    "MASS_NORMALISED_TAG",
+    "identify",
+    "IdentificationResult",
+    "find_hover_segments",
+    "write_vehicle_file",
+    "read_vehicle_file",
+    "read_log",
+]
+
+
+def read_log(path, vehicle=None, **kwargs) -> tuple[MeasurementLog, dict]:
+    """Read a ``.ulg`` (PX4) or ``.csv`` / ``.parquet`` log.
+
+    Returns ``(log, info)``: for ULog ``info`` is ``px4_info`` of
+    :func:`read_ulog`; for tables it is ``{}``. Keyword arguments go to the
+    reader (``read_table`` accepts ``nan_policy`` and
+    ``allow_missing_position``).
+
+    Raises
+    ------
+    LogError
+        Unknown extension, or whatever the reader raises.
+    """
+    p = Path(path)
+    suf = p.suffix.lower()
+    if suf == ".ulg":
+        return read_ulog(p, vehicle, **kwargs)
+    if suf in (".csv", ".parquet", ".pq"):
+        log = read_table(p, **kwargs)
+        if vehicle is not None and log.n_rotors != vehicle.n_rotors:
+            raise LogError(f"{p}: the log has {log.n_rotors} rotors, vehicle {vehicle.name!r} "
+                           f"has {vehicle.n_rotors}")
+        return log, {}
+    raise LogError(f"{p}: unknown log format {suf!r} (expected .ulg, .csv or .parquet)")
