@@ -16,6 +16,7 @@ from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
 from aerowrench.rotations import (
+    cross,
     from_scipy,
     hat,
     quat_conj,
@@ -96,6 +97,16 @@ def test_hat_vee_inverse_and_cross(a, b):
     np.testing.assert_array_equal(S, -S.T)
     scale = max(1.0, float(np.linalg.norm(a) * np.linalg.norm(b)))
     np.testing.assert_allclose(S @ b, np.cross(a, b), atol=TOL * scale)
+
+
+@settings(max_examples=100, deadline=None)
+@given(vec3, vec3)
+def test_cross_equals_numpy_and_broadcasts(a, b):
+    np.testing.assert_allclose(cross(a, b), np.cross(a, b), rtol=0, atol=1e-12)
+    A = np.stack([a, b, a + b])
+    np.testing.assert_allclose(cross(A, b), np.cross(A, b), rtol=0, atol=1e-11)
+    np.testing.assert_allclose(cross(a[None, None], A[:, None]), np.cross(a, A)[:, None],
+                               rtol=0, atol=1e-11)
 
 
 @settings(max_examples=200, deadline=None)

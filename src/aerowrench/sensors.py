@@ -105,6 +105,11 @@ class SensorParams:
             if not (isinstance(v, int | float) and math.isfinite(v)) or v < 0:
                 raise ParameterError(f"SensorParams.{f}", f"must be a finite value >= 0, got {v!r}")
 
+    @property
+    def is_perfect(self) -> bool:
+        """True when every noise and bias figure is zero (the name plays no part)."""
+        return all(getattr(self, f) == 0 for f in self.__dataclass_fields__ if f != "name")
+
     def sample_std(self, dt: float) -> dict[str, float]:
         """Per-sample white-noise standard deviations at sample period ``dt`` (s)."""
         rate = 1.0 / dt
@@ -180,7 +185,7 @@ class SensorModel:
             True rotor speeds (rad/s).
         """
         p = self.params
-        if p.name == "perfect":
+        if p.is_perfect:  # by the numbers, not the name: replace(PERFECT, ...) adds noise
             return Measurement(t, acc_B.copy(), w_B.copy(), omega.copy(), p_W.copy(), v_W.copy(),
                                q_WB.copy())
         s = p.sample_std(dt)
