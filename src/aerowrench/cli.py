@@ -134,6 +134,40 @@ def cmd_reproduce(args) -> int:
     return 3 if (args.strict and not ok) else 0
 
 
+def cmd_sweep(args) -> int:
+    from rich.console import Console
+    from rich.table import Table
+
+    from .runner import fmt_num
+    from .scenarios import find_scenario, load_scenario
+    from .sweep import run_sweep
+
+    path = find_scenario(args.scenario)
+    load_scenario(path)
+    out = Path(args.out) if args.out else Path("runs") / f"sweep_{path.stem}"
+    kw = {"estimator": args.estimator} if args.estimator else {}
+    with _progress() as prog:
+        task = prog.add_task(f"{path.stem} × {args.runs}", total=1.0)
+        res = run_sweep(path, args.runs, out, base_seed=args.base_seed, workers=args.workers,
+                        window=args.window, progress=lambda f: prog.update(task, completed=f), **kw)
+    s = res.summary
+    tab = Table(title=f"sweep {s['scenario']}: {s['runs']} runs, "
+                f"{s['contact_free_hours']:.2f} h contact-free", title_justify="left")
+    for h in ("detector", "contacts", f"detected ≤ {args.window:g} s", "rate (95 % CI)",
+              "median latency (s)", "false alarms", "per hour (95 % CI)"):
+        tab.add_column(h)
+    for name, d in s["detectors"].items():
+        lo, hi = d["detection_rate_ci95"]
+        flo, fhi = d["false_alarms_per_hour_ci95"]
+        tab.add_row(name, str(d["contacts"]), str(d["detected_within_window"]),
+                    f"{fmt_num(d['detection_rate'])} ({fmt_num(lo)}–{fmt_num(hi)})",
+                    fmt_num(d["median_latency_s"]), str(d["false_alarm_stretches"]),
+                    f"{fmt_num(d['false_alarms_per_hour'])} ({fmt_num(flo)}–{fmt_num(fhi)})")
+    Console(width=max(140, Console().width)).print(tab)
+    print(f"wrote {out}/ ({', '.join(sorted(res.files))})")
+    return 0
+
+
 def cmd_estimate(args) -> int:
     from .offline import estimate_log
 
@@ -187,6 +221,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/reproduce", help="output folder")
     run_opts(p)
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("sweep", help="seeded Monte-Carlo runs of a scenario in parallel: rates, CIs, ROC")
+    p.add_argument("scenario")
+    p.add_argument("--runs", type=int, default=100, help="number of seeded runs")
+    p.add_argument("--base-seed", type=int, default=1000, help="run i uses seed base_seed + i")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    p.add_argument("--window", type=float, default=0.1, help="detection window after onset (s)")
+    p.add_argument("--estimator", choices=ESTIMATORS, default=None)
+    p.add_argument("--out", default=None, help="output folder (default runs/sweep_<scenario>)")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("estimate", help="estimate wrench and contact from a PX4 ULog or CSV/Parquet log")
     p.add_argument("log")
