@@ -55,3 +55,13 @@ def test_invalid_preset_value_exits_2(tmp_path):
 def test_unknown_scenario_exits_2():
     r = subprocess.run(RUN + ["run", "no_such_thing"], capture_output=True, text=True)
     assert r.returncode == 2 and "no scenario" in r.stderr
+
+
+def test_physics_log_has_every_physics_step(tmp_path):
+    out = tmp_path / "r"
+    assert main(["run", "exp6_impulse_hover", "--out", str(out), "--physics-log", "--no-figures"]) == 0
+    phys = pd.read_parquet(out / "truth_physics.parquet")
+    assert len(phys) == 15000, "15 s at 1 kHz"
+    # the half-sine push of 3 N peaks at t = 5.05 s
+    k = int((phys.t - 5.05).abs().idxmin())
+    assert abs(phys.true_f_ext_W_y[k] - 3.0) < 1e-9

@@ -96,7 +96,7 @@ def _run_many(paths, out_root, args, title, seed_gains=False):
             task = prog.add_task(Path(p).stem, total=1.0)
             o = run_scenario(p, Path(out_root) / Path(p).stem if out_root else None,
                              estimator=args.estimator, seed=args.seed, fmt=args.format,
-                             figures=not args.no_figures,
+                             figures=not args.no_figures, log_physics=args.physics_log,
                              progress=lambda f, task=task: prog.update(task, completed=f), **extra)
             outs.append(o)
     _print_summary(outs, title)
@@ -207,6 +207,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--format", choices=("parquet", "csv"), default="parquet", help="log format")
         p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
         p.add_argument("--strict", action="store_true", help="exit 3 if a scenario check fails")
+        p.add_argument("--physics-log", action="store_true",
+                       help="also write the truth at every physics step (truth_physics.<format>)")
 
     p = sub.add_parser("list", help="list scenarios, vehicle presets and estimators")
     p.set_defaults(func=cmd_list)
