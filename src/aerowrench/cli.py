@@ -97,7 +97,8 @@ def _run_many(paths, out_root, args, title, seed_gains=False):
             o = run_scenario(p, Path(out_root) / Path(p).stem if out_root else None,
                              estimator=args.estimator, seed=args.seed, fmt=args.format,
                              figures=not args.no_figures, log_physics=args.physics_log,
-                             progress=lambda f, task=task: prog.update(task, completed=f), **extra)
+                             progress=lambda f, task=task: prog.update(task, completed=f),
+                             plant=getattr(args, "plant", None), **extra)
             outs.append(o)
     _print_summary(outs, title)
     return outs
@@ -187,6 +188,88 @@ def cmd_identify(args) -> int:
     return 0
 
 
+def cmd_wind_tunnel(args) -> int:
+    from .sensors import SENSOR_PRESETS
+    from .vehicle import get_preset
+    from .windtunnel import TunnelConfig, run_tunnel, tunnel_points, write_dataset
+
+    vehicle = get_preset(args.vehicle)
+    kw = {k: tuple(v) for k, v in (("speeds", args.speeds), ("verticals", args.verticals),
+                                    ("loads", args.loads)) if v}
+    for k in ("settle_s", "record_s"):
+        if getattr(args, k) is not None:
+            kw[k] = getattr(args, k)
+    cfg = TunnelConfig(directions=args.directions, sensors=SENSOR_PRESETS[args.sensors], seed=args.seed, **kw)
+    out = Path(args.out) if args.out else Path("runs") / "windtunnel" / f"{vehicle.name}.parquet"
+    n = len(tunnel_points(cfg))
+    t0 = time.perf_counter()
+    with _progress() as prog:
+        task = prog.add_task(f"wind tunnel, {vehicle.name}, {n} points", total=1.0)
+        df, meta = run_tunnel(vehicle, config=cfg, workers=args.workers,
+                              progress=lambda f: prog.update(task, completed=f))
+    write_dataset(out, df, meta)
+    print(f"wrote {out}: {len(df)} points ({meta['n_settled']} settled) in {time.perf_counter() - t0:.1f} s")
+    return 0
+
+
+def cmd_fit_aero(args) -> int:
+    from .windtunnel import comparison_table, fit_aero, read_dataset
+
+    ds = read_dataset(args.dataset)
+    model = fit_aero(ds, holdout=args.holdout, seed=args.seed, mlp=not args.no_mlp, hidden=args.hidden)
+    out = Path(args.out) if args.out else Path(args.dataset).with_suffix(".aero.npz")
+    model.save(out)
+    r = model.report
+    print(f"{model.vehicle}: {r['n_train']} training and {r['n_test']} held-out conditions")
+    print(f"rotor drag d_xy = {model.d_xy:.4g}, d_z = {model.d_z:.4g} N/((m/s)(rad/s)); "
+          f"body C_D·A = {model.cd_area:.4g} m²; inflow k = {model.k_inflow:.4g} N/((m/s)(rad/s))")
+    print(f"power: P_el = {model.p_idle:.3g} W + P_a / {model.eta:.3f}; residual "
+          f"{r['power_residual_rms_W']:.3g} W RMS; force residual (x, y, z) "
+          f"{', '.join(f'{x:.3g}' for x in r['force_residual_rms_N'])} N RMS")
+    if r.get("comparison"):
+        print("airspeed on held-out conditions:")
+        print(comparison_table(r["comparison"]))
+    print(f"wrote {out}")
+    return 0
+
+
+def _add_aero_commands(sub) -> None:
+    from .sensors import SENSOR_PRESETS
+    from .vehicle import PRESETS
+
+    p = sub.add_parser("wind-tunnel",
+                       help="hold a vehicle in swept steady winds; write a calibration data set")
+    p.add_argument("--vehicle", choices=sorted(PRESETS), default="seed", help="vehicle preset (default seed)")
+    p.add_argument("--out", default=None, help="Parquet file (default runs/windtunnel/<vehicle>.parquet)")
+    p.add_argument("--speeds", type=float, nargs="+", default=None,
+                   help="horizontal wind speeds, m/s (default 0 1 2 3 4 5 6 8 10 12)")
+    p.add_argument("--directions", type=int, default=12, help="wind azimuths, evenly spaced (default 12)")
+    p.add_argument("--verticals", type=float, nargs="+", default=None,
+                   help="vertical wind components, m/s NED (+ = downdraft; default -1 0 1)")
+    p.add_argument("--loads", type=float, nargs="+", default=None,
+                   help="extra weight as a fraction of the vehicle's, the thrust levels (default 0 0.3)")
+    p.add_argument("--settle-s", dest="settle_s", type=float, default=None,
+                   help="hold before recording, s (default 6)")
+    p.add_argument("--record-s", dest="record_s", type=float, default=None,
+                   help="averaging window, s (default 2)")
+    p.add_argument("--sensors", choices=sorted(SENSOR_PRESETS), default="realistic", help="sensor noise")
+    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
+    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per CPU)")
+    p.set_defaults(func=cmd_wind_tunnel)
+
+    p = sub.add_parser("fit-aero", help="identify the estimator's aero model and the airspeed MLP from a "
+                                        "wind-tunnel data set")
+    p.add_argument("dataset", help="Parquet file from 'aerowrench wind-tunnel'")
+    p.add_argument("--out", default=None, help="model file (default <dataset>.aero.npz)")
+    p.add_argument("--holdout", type=float, default=0.25,
+                   help="fraction of (speed, direction) conditions held out for the comparison "
+                        "(default 0.25)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the split and the MLP")
+    p.add_argument("--hidden", type=int, default=32, help="hidden units of the MLP (default 32)")
+    p.add_argument("--no-mlp", action="store_true", help="physical model only (no scikit-learn needed)")
+    p.set_defaults(func=cmd_fit_aero)
+
+
 def build_parser() -> argparse.ArgumentParser:
     from .estimation import ESTIMATORS
 
@@ -216,6 +299,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("run", help="run one scenario (name or .toml path)")
     p.add_argument("scenario")
     p.add_argument("--out", default=None, help="output folder (default runs/<scenario>)")
+    p.add_argument("--plant", choices=("builtin", "mujoco"), default=None,
+                   help="simulator: the built-in RK4 plant or MuJoCo (default: mujoco for scenarios "
+                        "with a [world], builtin otherwise)")
     run_opts(p)
     p.set_defaults(func=cmd_run)
 
@@ -249,6 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="vehicle.toml", help="vehicle file to write")
     p.add_argument("--mass", type=float, default=None, help="known mass (kg); else per unit mass")
     p.set_defaults(func=cmd_identify)
+    _add_aero_commands(sub)
     return ap
 
 

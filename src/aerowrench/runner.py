@@ -69,19 +69,37 @@ def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
 
         title = f"{sc.name} ({res.metrics['estimator']}, {res.metrics['vehicle']})"
         files.update(save_run_figures(res.log, out_dir, title=title))
+        if "hull_B" in res.info and "est_contact_point_B_x" in res.log:
+            from .plots.contact import fig_contact_location
+            from .plots.figures import save_figure
+
+            hull = res.info["hull_B"]
+            fig = fig_contact_location(res.log, hull["vertices_B"], hull["faces"], title=title)
+            files["contact_location"] = save_figure(fig, out_dir / "contact_location.png")
     return files
 
 
 def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | None = None,
                  seed: int | None = None, fmt: str = "parquet", figures: bool = True,
-                 progress=None, log_physics: bool = False, **overrides) -> RunOutput:
-    """Load, simulate and (if ``out_dir``) write one scenario."""
+                 progress=None, log_physics: bool = False, plant: str | None = None,
+                 **overrides) -> RunOutput:
+    """Load, simulate and (if ``out_dir``) write one scenario.
+
+    ``plant``: ``"builtin"`` or ``"mujoco"``; default MuJoCo for scenarios with a ``[world]``,
+    built-in otherwise. MuJoCo runs of scenarios with world contacts also localise the contact.
+    """
     sc = path_or_name if isinstance(path_or_name, Scenario) else load_scenario(find_scenario(path_or_name))
     if seed is not None:
         sc = sc.with_seed(seed)
     cfg = sc.build_config(estimator=estimator, log_physics=log_physics, **overrides)
+    pl = sc.build_plant(plant, cfg.dt_physics)
+    extra = {}
+    if pl is not None:
+        extra["plant"] = pl
+        if sc.world is not None and sc.world.localise and pl.world.has_contacts:
+            extra["localiser"] = True
     res = simulate(sc.build_vehicle(), sc.build_trajectory(), sc.build_disturbances(), cfg,
-                   progress=progress)
+                   progress=progress, **extra)
     checks = evaluate_checks(sc, res.metrics)
     files = write_run(sc, res, checks, out_dir, fmt, figures) if out_dir is not None else {}
     return RunOutput(sc, res, checks, out_dir, files)

@@ -111,7 +111,15 @@ class LemniscateSpec(_M):
     yaw: float = 0.0
 
 
-TrajectorySpec = Annotated[HoverSpec | HelixSpec | LemniscateSpec, Field(discriminator="type")]
+class WaypointsSpec(_M):
+    type: Literal["waypoints"]
+    times: list[float] = Field(min_length=1, description="s")
+    points: list[Vec3] = Field(min_length=1, description="m, NED")
+    yaw: float = 0.0
+
+
+TrajectorySpec = Annotated[HoverSpec | HelixSpec | LemniscateSpec | WaypointsSpec,
+                           Field(discriminator="type")]
 
 
 class ConstantP(_M):
@@ -194,6 +202,53 @@ class ChecksSpec(_M):
     no_detection_before_onset: bool = True
 
 
+class WallSpec(_M):
+    point: Vec3 = Field(description="m, NED: a point of the face")
+    normal: Vec3 = Field(description="NED: the face's normal, towards free space")
+    half_size: float = Field(3.0, gt=0, description="m")
+    half_thickness: float = Field(0.05, gt=0, description="m")
+    friction: float = Field(0.5, gt=0)
+
+
+class PoleSpec(_M):
+    start: Vec3 = Field(description="m, NED")
+    end: Vec3 = Field(description="m, NED")
+    radius: float = Field(0.03, gt=0, description="m")
+    friction: float = Field(0.5, gt=0)
+
+
+class RodSpec(_M):
+    times: list[float] = Field(min_length=1, description="s")
+    positions: list[Vec3] = Field(min_length=1, description="m, NED: the rod's centre")
+    axis: Vec3 = (0.0, 0.0, 1.0)
+    half_length: float = Field(0.5, gt=0, description="m")
+    radius: float = Field(0.02, gt=0, description="m")
+    friction: float = Field(0.5, gt=0)
+
+
+class CableSpec(_M):
+    length: float = Field(0.6, gt=0, description="m")
+    payload_mass: float = Field(0.1, gt=0, le=50, description="kg")
+    payload_radius: float = Field(0.03, gt=0, description="m")
+    attach: Vec3 = Field((0.0, 0.0, 0.03), description="m, body FRD")
+    initial_angle: float = Field(0.0, description="rad from the vertical")
+    initial_azimuth: float = Field(0.0, description="rad from north towards east")
+
+
+class WorldSpec(_M):
+    """Environment of the MuJoCo plant (``[world]``; needs ``--plant mujoco``, the default with it)."""
+
+    wall: list[WallSpec] = []
+    pole: list[PoleSpec] = []
+    rod: list[RodSpec] = []
+    cable: CableSpec | None = None
+    contact_timeconst: float = Field(0.02, gt=0, description="s")
+    integrator: Literal["RK4", "Euler", "implicitfast"] = "RK4"
+    guards: bool = False
+    localise: bool = True
+    note: str = ""
+
+
 class Scenario(_M):
     """A validated scenario (the TOML file's content)."""
 
@@ -207,6 +262,7 @@ class Scenario(_M):
     trajectory: TrajectorySpec = HoverSpec(type="hover")
     disturbance: list[DisturbanceSpec] = []
     checks: ChecksSpec = ChecksSpec()
+    world: WorldSpec | None = None
 
     # builders ---------------------------------------------------------------
     def build_vehicle(self) -> VehicleParams:
@@ -224,6 +280,8 @@ class Scenario(_M):
     def build_trajectory(self):
         t = self.trajectory
         d = t.model_dump(exclude={"type"})
+        if t.type == "waypoints":
+            return traj.Waypoints(tuple(t.times), tuple(t.points), t.yaw)
         return {"hover": traj.Hover, "helix": traj.Helix, "lemniscate": traj.Lemniscate}[t.type](**d)
 
     def _seed(self, s: int) -> int:
@@ -293,6 +351,49 @@ class Scenario(_M):
         except ParameterError as e:
             raise ScenarioError(f"{self.name}: sim: {e}") from None
 
+    def build_world(self):
+        """The MuJoCo :class:`~aerowrench.mujoco_plant.World` of ``[world]``, or None."""
+        from . import mujoco_plant as mp
+
+        w = self.world
+        if w is None:
+            return None
+        try:
+            return mp.World(
+                walls=tuple(mp.Wall(x.point, x.normal, x.half_size, x.half_thickness, x.friction)
+                            for x in w.wall),
+                poles=tuple(mp.Pole(x.start, x.end, x.radius, x.friction) for x in w.pole),
+                rods=tuple(mp.Rod(tuple(x.times), tuple(x.positions), x.axis, x.half_length, x.radius,
+                                  x.friction) for x in w.rod),
+                cable=None if w.cable is None else mp.Cable(
+                    w.cable.length, w.cable.payload_mass, w.cable.payload_radius, w.cable.attach,
+                    w.cable.initial_angle, w.cable.initial_azimuth),
+                contact_timeconst=w.contact_timeconst,
+            )
+        except ParameterError as e:
+            raise ScenarioError(f"{self.name}: world: {e}") from None
+
+    def plant_kind(self, plant: str | None = None) -> str:
+        """``plant`` if given, else ``"mujoco"`` with a ``[world]`` and ``"builtin"`` without."""
+        kind = plant or ("mujoco" if self.world is not None else "builtin")
+        if kind not in ("builtin", "mujoco"):
+            raise ScenarioError(f"{self.name}: plant: must be 'builtin' or 'mujoco', got {kind!r}")
+        if kind == "builtin" and self.world is not None:
+            raise ScenarioError(f"{self.name}: world: walls, poles, rods and cables need the MuJoCo plant "
+                                "(--plant mujoco)")
+        return kind
+
+    def build_plant(self, plant: str | None = None, dt_physics: float | None = None):
+        """The plant of a run: a :class:`~aerowrench.mujoco_plant.MujocoPlant` (with the world) or
+        None for the built-in one (which :func:`~aerowrench.simulation.simulate` then builds)."""
+        if self.plant_kind(plant) == "builtin":
+            return None
+        from .mujoco_plant import MujocoPlant
+
+        w = self.world
+        return MujocoPlant(self.build_vehicle(), dt_physics or self.sim.dt_physics, self.build_world(),
+                           guards=bool(w and w.guards), integrator=w.integrator if w else "RK4")
+
     def with_seed(self, seed: int) -> Scenario:
         """The same scenario with ``[sim].seed`` replaced (every random draw changes)."""
         return self.model_copy(update={"sim": self.sim.model_copy(update={"seed": seed})})
@@ -303,7 +404,7 @@ def _fmt_error(path: str, e: ValidationError) -> str:
     for err in e.errors():
         loc = ".".join(str(x) for x in err["loc"] if not (isinstance(x, str) and x in (
             "hover", "helix", "lemniscate", "constant", "box", "pulse", "piecewise", "random",
-            "force", "torque", "payload")))
+            "force", "torque", "payload", "waypoints")))
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
             msg = "unknown field"
@@ -336,6 +437,7 @@ def load_scenario(path: str | Path) -> Scenario:
         sc.build_trajectory()
         sc.build_disturbances()
         sc.build_config()
+        sc.build_world()
     except ParameterError as e:
         raise ScenarioError(f"{path}: {e}") from None
     return sc

@@ -33,8 +33,20 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
     ("true_m_ext_B", XYZ, "N·m", "true external torque about the CoM, body frame"),
     ("true_f_contact_W", XYZ, "N", "contact part of the true external force, world frame"),
     ("true_m_contact_B", XYZ, "N·m", "contact part of the true external torque, body frame"),
-    ("true_contact", (), "bool", "a contact disturbance acts at this step"),
-    ("true_disturbed", (), "bool", "any external wrench (contact, wind force, payload) acts"),
+    ("true_f_aero_W", XYZ, "N", "aerodynamic part of the true external force, world frame: rotor and "
+     "body drag and the thrust change with inflow beyond k_f·ϖ² (0 without an aerodynamic plant)"),
+    ("true_m_aero_B", XYZ, "N·m", "aerodynamic part of the true external torque about the CoM, body frame"),
+    ("true_wind_W", XYZ, "m/s", "wind (air velocity) at the vehicle, world NED; airspeed is v_W - wind"),
+    ("true_power", "rotors", "W", "true electrical power per motor, from the motor model "
+     "(only with an aerodynamic plant)"),
+    ("true_aero_power", "rotors", "W", "true ideal aerodynamic power per rotor T_i·(v_i + V_c,i) "
+     "(only with an aerodynamic plant)"),
+    ("true_contact_point_B", XYZ, "m", "true contact point, body FRD (normal-force-weighted mean of the "
+     "contact points; NaN without contact; localisation runs only)"),
+    ("true_contact", (), "bool", "a contact acts at this step (a contact disturbance, or the plant reports "
+     "a contact force, e.g. MuJoCo's world contacts)"),
+    ("true_disturbed", (), "bool", "any external wrench (contact, force disturbance, payload) acts, "
+     "or the wind is not zero"),
     ("ref_p_W", XYZ, "m", "reference position, world NED"),
     ("ref_v_W", XYZ, "m/s", "reference velocity, world NED"),
     ("ref_a_W", XYZ, "m/s²", "reference acceleration, world NED"),
@@ -42,6 +54,8 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
     ("meas_acc_B", XYZ, "m/s²", "accelerometer specific force at the CoM, body FRD"),
     ("meas_gyro_B", XYZ, "rad/s", "gyroscope body rates, body FRD"),
     ("meas_omega", "rotors", "rad/s", "measured rotor speeds"),
+    ("meas_power", "rotors", "W", "measured electrical power per motor, ESC current × voltage "
+     "(only where measured)"),
     ("meas_p_W", XYZ, "m", "state-estimate position, world NED"),
     ("meas_v_W", XYZ, "m/s", "state-estimate velocity, world NED"),
     ("meas_q_WB", WXYZ, "1", "state-estimate attitude body->world"),
@@ -50,7 +64,19 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
     ("cmd_omega", "rotors", "rad/s", "rotor speed commands after allocation and saturation"),
     ("est_f_ext_W", XYZ, "N", "estimated external force, world frame"),
     ("est_m_ext_B", XYZ, "N·m", "estimated external torque, body frame"),
+    ("est_contact_point_B", XYZ, "m", "estimated contact point on the hull, body FRD (particle-filter "
+     "mean; NaN while no contact is flagged; localisation runs only)"),
+    ("est_contact_point_std_B", XYZ, "m", "standard deviation of the contact point estimate per body axis "
+     "(particle spread)"),
 ]
+
+
+#: Columns written only where the quantity exists (a plant with a motor power model).
+OPTIONAL: frozenset[str] = frozenset({"true_power", "true_aero_power", "meas_power"})
+
+#: Columns written only by runs with contact localisation (``simulate(..., localiser=...)``).
+LOCALISATION: frozenset[str] = frozenset({"true_contact_point_B", "est_contact_point_B",
+                                          "est_contact_point_std_B"})
 
 
 def expand(base: str, comps: tuple[str, ...] | str, n_rotors: int) -> list[str]:
@@ -62,10 +88,19 @@ def expand(base: str, comps: tuple[str, ...] | str, n_rotors: int) -> list[str]:
     return [f"{base}_{c}" for c in comps]
 
 
-def columns(n_rotors: int, prefixes: tuple[str, ...] | None = None) -> list[str]:
-    """All fixed column names for a vehicle with ``n_rotors`` rotors (detector columns excluded)."""
+def columns(n_rotors: int, prefixes: tuple[str, ...] | None = None, optional: bool = False,
+            localisation: bool = False) -> list[str]:
+    """All fixed column names for a vehicle with ``n_rotors`` rotors (detector columns excluded).
+
+    ``optional``: include the :data:`OPTIONAL` ones (rotor power), which a run has only when
+    its plant models power. ``localisation``: include the :data:`LOCALISATION` ones.
+    """
     out: list[str] = []
     for base, comps, _, _ in COLUMNS:
+        if base in OPTIONAL and not optional:
+            continue
+        if base in LOCALISATION and not localisation:
+            continue
         if prefixes is None or base == "t" or base.startswith(prefixes):
             out += expand(base, comps, n_rotors)
     return out

@@ -14,7 +14,11 @@ EKF state estimate):
 - rotor speed 5 rad/s (1-sigma): ESC electrical-rpm telemetry quantisation at
   100 Hz;
 - state estimate position 1 cm, velocity 2 cm/s, attitude 0.2° (1-sigma):
-  an EKF fusing a motion-capture or RTK fix.
+  an EKF fusing a motion-capture or RTK fix;
+- motor electrical power (ESC current × voltage telemetry, where the plant models
+  power): 1-sigma ``sqrt((0.02 P)² + (0.05 W)²)`` per sample, i.e. 2 % of reading (a
+  shunt or Hall current sensor after its gain calibration, bus voltage to ~0.1 %) plus
+  an offset noise of 0.05 W (current resolution ~ 5 mA at a 10 V bus).
 """
 
 from __future__ import annotations
@@ -51,7 +55,8 @@ class Measurement:
     q_WB : array, shape (..., 4)
         State-estimate attitude, unit quaternion (w, x, y, z), body to world.
     power : array, shape (..., n), optional
-        Electrical power per motor (W), where measured.
+        Electrical power per motor (W), where measured; None where the plant or log
+        has no power.
     """
 
     t: float
@@ -84,6 +89,10 @@ class SensorParams:
         State-estimate position (m) and velocity (m/s) white noise.
     att_noise : float
         State-estimate attitude white noise, a rotation angle per axis (rad).
+    power_noise_rel : float
+        Motor power white noise relative to the reading (1-sigma fraction).
+    power_noise_abs : float
+        Motor power white noise independent of the reading (W); the two add in quadrature.
     name : str
     """
 
@@ -95,6 +104,8 @@ class SensorParams:
     pos_noise: float = 0.0
     vel_noise: float = 0.0
     att_noise: float = 0.0
+    power_noise_rel: float = 0.0
+    power_noise_abs: float = 0.0
     name: str = "custom"
 
     def __post_init__(self) -> None:
@@ -133,6 +144,8 @@ REALISTIC = SensorParams(
     pos_noise=0.01,
     vel_noise=0.02,
     att_noise=math.radians(0.2),
+    power_noise_rel=0.02,
+    power_noise_abs=0.05,
     name="realistic",
 )
 SENSOR_PRESETS = {"perfect": PERFECT, "realistic": REALISTIC}
@@ -153,6 +166,8 @@ class SensorModel:
         self.params = params
         self.n_rotors = n_rotors
         self.rng = np.random.default_rng(seed)
+        # power noise from its own stream: the other noise of a seed is the same with or without it
+        self.power_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
         self.acc_bias = self.rng.normal(0.0, params.accel_bias, 3)
         self.gyro_bias = self.rng.normal(0.0, params.gyro_bias, 3)
 
@@ -166,6 +181,7 @@ class SensorModel:
         w_B: np.ndarray,
         acc_B: np.ndarray,
         omega: np.ndarray,
+        power: np.ndarray | None = None,
     ) -> Measurement:
         """One measurement of the true state.
 
@@ -183,14 +199,26 @@ class SensorModel:
             True specific force at the CoM, body frame (m/s²).
         omega : array (n,)
             True rotor speeds (rad/s).
+        power : array (n,), optional
+            True electrical power per motor (W); None: not measured (``Measurement.power`` None).
+
+        Notes
+        -----
+        The power noise comes from a generator of its own (spawned from ``seed``), so a run's
+        other noise does not depend on whether power is measured.
         """
         p = self.params
         if p.is_perfect:  # by the numbers, not the name: replace(PERFECT, ...) adds noise
             return Measurement(t, acc_B.copy(), w_B.copy(), omega.copy(), p_W.copy(), v_W.copy(),
-                               q_WB.copy())
+                               q_WB.copy(), None if power is None else np.array(power, dtype=float))
         s = p.sample_std(dt)
         n = self.rng.standard_normal(15 + self.n_rotors)
         q = quat_mul(q_WB, quat_exp(s["att"] * n[12:15]))
+        P = None
+        if power is not None:
+            power = np.asarray(power, dtype=float)
+            sd = np.sqrt((p.power_noise_rel * power) ** 2 + p.power_noise_abs**2)
+            P = power + sd * self.power_rng.standard_normal(power.shape)
         return Measurement(
             t,
             acc_B + self.acc_bias + s["acc"] * n[0:3],
@@ -199,4 +227,5 @@ class SensorModel:
             p_W + s["pos"] * n[6:9],
             v_W + s["vel"] * n[9:12],
             q,
+            P,
         )

@@ -124,6 +124,9 @@ def simulate(
     plant=None,
     progress: Callable[[float], None] | None = None,
     noise_covariance: np.ndarray | None = None,
+    wind=None,
+    aero=None,
+    localiser=None,
 ) -> SimResult:
     """Run one closed-loop simulation.
 
@@ -142,6 +145,19 @@ def simulate(
         Called with the fraction done (0-1) about 100 times per run.
     noise_covariance : (6, 6), optional
         Chi-square detector covariance; default from :func:`calibrate_noise`.
+    wind : WindField, optional
+        Anything with ``velocity_W(t) -> (..., 3)`` (m/s, world NED; :mod:`aerowrench.aero.wind`),
+        sampled up front at every physics step and held over it (zero-order hold, like the
+        disturbances). Needs a plant with aerodynamics.
+    aero : AeroParams, optional
+        Aerodynamics of the default plant (``plant`` not given). With ``wind`` and no
+        ``aero``, the vehicle preset's own (:func:`aerowrench.aero.params.aero_preset` of
+        ``vehicle.name``).
+    localiser : ContactLocaliser or True, optional
+        Contact localisation (SPEC §6, :mod:`aerowrench.localisation`) on the
+        estimated wrench while the chi-square detector flags a contact; True
+        builds one on the plant's hull (``plant.hull``, the MuJoCo plant) or the
+        vehicle's default hull. Adds the localisation columns and metrics.
 
     Returns
     -------
@@ -152,7 +168,14 @@ def simulate(
     cfg = config or SimConfig()
     model = estimator_vehicle or vehicle
     dist = disturbances if isinstance(disturbances, DisturbanceSet) else DisturbanceSet(disturbances)
-    plant = plant or RigidBodyPlant(vehicle, cfg.dt_physics)
+    if plant is None:
+        if aero is None and wind is not None:
+            from .aero.params import aero_preset
+
+            aero = aero_preset(vehicle.name)
+        plant = RigidBodyPlant(vehicle, cfg.dt_physics, aero=aero)
+    elif aero is not None:
+        raise ParameterError("aero", "give the aerodynamics to the plant itself when passing plant=")
     n = vehicle.n_rotors
     dtc, S = cfg.dt_control, cfg.substeps
     K = int(round(cfg.duration / dtc))
@@ -167,6 +190,17 @@ def simulate(
     M_B = M_B.reshape(K, S, 3)
     M_c = M_c.reshape(K, S, 3)
     P_B = dist.P_B
+    if wind is not None:
+        if getattr(plant, "aero", True) is None:
+            raise ParameterError("wind", "the plant has no aerodynamics (RigidBodyPlant(..., aero=...))")
+        W = np.asarray(wind.velocity_W(t_phys), dtype=float)
+        if W.shape != (K * S, 3) or not np.all(np.isfinite(W)):
+            raise ParameterError("wind", f"velocity_W(t) must give finite (len(t), 3) values, got {W.shape}")
+        W = W.reshape(K, S, 3)
+    else:
+        W = np.zeros((K, S, 3))
+    wind_now = (lambda k: {}) if wind is None else (lambda k: {"wind_W": W[k, 0]})
+    wind_step = (lambda k: {}) if wind is None else (lambda k: {"wind_W": W[k]})
 
     p0 = ref_p[0] if cfg.initial_position is None else np.asarray(cfg.initial_position, float)
     x0, om0 = hover_state(vehicle, p0, float(ref_yaw[0]))
@@ -183,7 +217,11 @@ def simulate(
         Chi2Detector(noise_covariance, dtc, cfg.false_alarm_rate, cfg.min_force, cfg.min_torque),
     ]
 
-    cols = schema.columns(n) + [c for d in detectors for c in schema.detector_columns(d.name)]
+    loc = _make_localiser(localiser, plant, vehicle)
+    tr0 = plant.observe(F_W[0, 0], F_B[0, 0], P_B, M_B[0, 0], dist.is_contact, M_c[0, 0], **wind_now(0))
+    has_power = tr0.power is not None
+    cols = (schema.columns(n, optional=has_power, localisation=loc is not None)
+            + [c for d in detectors for c in schema.detector_columns(d.name)])
     idx = {c: i for i, c in enumerate(cols)}
     L = np.zeros((K, len(cols)))
     phys = [] if cfg.log_physics else None
@@ -197,15 +235,17 @@ def simulate(
     any_dist = (np.abs(F_W).sum((2, 3)) + np.abs(F_B).sum((2, 3)) + np.abs(M_B).sum(2)) > 0
     contact_on = (np.abs(F_W[:, :, is_contact]).sum((2, 3)) + np.abs(F_B[:, :, is_contact]).sum((2, 3))
                   + np.abs(M_c).sum(2)) > 0
+    any_dist |= np.abs(W).sum(2) > 0
     f_hat = np.zeros(3)
     m_hat = np.zeros(3)
     report_every = max(1, K // 100)
     wall0 = time.perf_counter()
     for k in range(K):
         t = t_ctrl[k]
-        tr = plant.observe(F_W[k, 0], F_B[k, 0], P_B, M_B[k, 0], is_contact, M_c[k, 0])
+        tr = tr0 if k == 0 else plant.observe(F_W[k, 0], F_B[k, 0], P_B, M_B[k, 0], is_contact, M_c[k, 0],
+                                              **wind_now(k))
         x = tr.x
-        meas = sensors.measure(t, dtc, x[0:3], x[3:6], x[6:10], x[10:13], tr.acc_B, tr.omega)
+        meas = sensors.measure(t, dtc, x[0:3], x[3:6], x[6:10], x[10:13], tr.acc_B, tr.omega, tr.power)
         f_hat, m_hat = est.update(meas, dtc)
         T, m_cmd, om_cmd = ctrl((ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]), meas, f_hat, m_hat)
         L[k, 0] = t
@@ -218,8 +258,19 @@ def simulate(
         put("true_m_ext_B_x", k, tr.m_ext_B)
         put("true_f_contact_W_x", k, tr.f_contact_W)
         put("true_m_contact_B_x", k, tr.m_contact_B)
-        L[k, idx["true_contact"]] = contact_on[k, 0]
-        L[k, idx["true_disturbed"]] = any_dist[k, 0]
+        if tr.f_aero_W is not None:
+            put("true_f_aero_W_x", k, tr.f_aero_W)
+            put("true_m_aero_B_x", k, tr.m_aero_B)
+        put("true_wind_W_x", k, W[k, 0])
+        if has_power:
+            put("true_power_0", k, tr.power)
+            put("true_aero_power_0", k, tr.aero_power)
+            put("meas_power_0", k, meas.power)
+        # the plant's own contacts and loads (MuJoCo) count too; for the built-in plant they add nothing
+        f_other = tr.f_ext_W if tr.f_aero_W is None else tr.f_ext_W - tr.f_aero_W
+        m_other = tr.m_ext_B if tr.m_aero_B is None else tr.m_ext_B - tr.m_aero_B
+        L[k, idx["true_contact"]] = contact_on[k, 0] or _nonzero(tr.f_contact_W, tr.m_contact_B)
+        L[k, idx["true_disturbed"]] = any_dist[k, 0] or _nonzero(f_other, m_other)
         put("ref_p_W_x", k, ref_p[k])
         put("ref_v_W_x", k, ref_v[k])
         put("ref_a_W_x", k, ref_a[k])
@@ -238,7 +289,10 @@ def simulate(
         for d in detectors:
             stat, thr, flag = d.update(f_hat, m_hat, m_cmd)
             put(f"det_{d.name}_stat", k, [stat, thr, flag])
-        out = plant.step(om_cmd, F_W[k], F_B[k], P_B, M_B[k], record=cfg.log_physics)
+        if loc is not None:
+            _localise(loc, put, k, tr, meas, f_hat, m_hat, bool(L[k, idx["det_chi2_flag"]]), dtc,
+                      F_W[k, 0], F_B[k, 0], P_B, is_contact)
+        out = plant.step(om_cmd, F_W[k], F_B[k], P_B, M_B[k], record=cfg.log_physics, **wind_step(k))
         if phys is not None:
             phys.append(out)
         if progress is not None and (k % report_every == 0 or k == K - 1):
@@ -250,8 +304,9 @@ def simulate(
         log[c] = log[c].astype(bool)
     physics = None
     if phys is not None:
+        aero_plant = plant if getattr(plant, "aero", None) is not None else None
         physics = _physics_log(np.concatenate([p[0] for p in phys]), np.concatenate([p[1] for p in phys]),
-                               t_phys, x0, om0, F_W, F_B, P_B, M_B, n)
+                               t_phys, x0, om0, F_W, F_B, P_B, M_B, n, aero_plant, W)
     info = {
         "wall_time_s": wall,
         "steps": K,
@@ -264,20 +319,71 @@ def simulate(
         "chi2_threshold": detectors[1].threshold,
     }
     metrics = compute_metrics(log, cfg, info)
+    if loc is not None:
+        from .localisation import localisation_metrics
+
+        metrics.update(localisation_metrics(log))
+        info["hull_B"] = loc.hull.to_dict()
     return SimResult(log, metrics, physics, info)
 
 
-def _physics_log(X, OM, t, x0, om0, F_W, F_B, P_B, M_B, n):
-    """Truth at every physics step: states recorded after each step, shifted to step starts."""
-    from .dynamics import external_wrench
+def _nonzero(*vs, tol: float = 1e-9) -> bool:
+    return any(bool(np.any(np.abs(v) > tol)) for v in vs)
+
+
+def _make_localiser(localiser, plant, vehicle):
+    """The harness's contact localiser (see ``simulate(localiser=...)``), reset; None if not asked for."""
+    if localiser is None or localiser is False:
+        return None
+    from .localisation import ContactLocaliser, vehicle_hull
+
+    if localiser is True:
+        hull = getattr(plant, "hull", None)
+        localiser = ContactLocaliser(hull if hull is not None else vehicle_hull(vehicle))
+    localiser.reset()
+    return localiser
+
+
+def _localise(loc, put, k, tr, meas, f_hat_W, m_hat_B, flag, dt, F_W, F_B, P_B, is_contact):
+    """One localisation sample: the estimate from the measured attitude, the truth from the plant."""
+    from .localisation import disturbance_contact_point
+    from .rotations import quat_to_rotmat
+
+    c_true = tr.contact_point_B
+    if c_true is None:
+        c_true = disturbance_contact_point(F_W, F_B, P_B, is_contact)
+    put("true_contact_point_B_x", k, np.full(3, np.nan) if c_true is None else c_true)
+    c_est, c_std = loc.step(quat_to_rotmat(meas.q_WB).T @ f_hat_W, m_hat_B, flag, dt)
+    put("est_contact_point_B_x", k, c_est)
+    put("est_contact_point_std_B_x", k, c_std)
+
+
+def _physics_log(X, OM, t, x0, om0, F_W, F_B, P_B, M_B, n, aero_plant=None, W=None):
+    """Truth at every physics step: states recorded after each step, shifted to step starts.
+
+    With an aerodynamic built-in plant the aerodynamic wrench (included in the external
+    one), the wind and the rotor powers are added (solved again along the states).
+    """
+    from .dynamics import aero_truth, external_wrench
 
     X = np.concatenate([x0[None], X[:-1]])
     OM = np.concatenate([om0[None], OM[:-1]])
-    S = F_W.shape[1]
     KS = X.shape[0]
     fW, mB = external_wrench(X[:, 6:10], F_W.reshape(KS, -1, 3), F_B.reshape(KS, -1, 3), P_B,
                              M_B.reshape(KS, 3))
-    del S
+    extra = {}
+    if aero_plant is not None:
+        W = W.reshape(KS, 3)
+        a = aero_truth(aero_plant.params, aero_plant.aero, X, OM, W)
+        fW = fW + a["f_aero_W"]
+        mB = mB + a["m_aero_B"]
+        for base, arr in (("true_f_aero_W", a["f_aero_W"]), ("true_m_aero_B", a["m_aero_B"]),
+                          ("true_wind_W", W)):
+            for j, c in enumerate(schema.expand(base, schema.XYZ, n)):
+                extra[c] = arr[:, j]
+        for base, arr in (("true_power", a["power"]), ("true_aero_power", a["aero_power"])):
+            for i in range(n):
+                extra[f"{base}_{i}"] = arr[:, i]
     data = {"t": t}
     for j, c in enumerate(schema.expand("true_p_W", schema.XYZ, n)
                           + schema.expand("true_v_W", schema.XYZ, n)
@@ -290,4 +396,5 @@ def _physics_log(X, OM, t, x0, om0, F_W, F_B, P_B, M_B, n):
         data[c] = fW[:, j]
     for j, c in enumerate(schema.expand("true_m_ext_B", schema.XYZ, n)):
         data[c] = mB[:, j]
+    data.update(extra)
     return pd.DataFrame(data)

@@ -1,4 +1,4 @@
-"""Reference trajectories: hover, the seed paper's helix, a lemniscate.
+"""Reference trajectories: hover, the seed paper's helix, a lemniscate, smooth waypoints.
 
 Each is a frozen dataclass whose ``sample(t)`` returns position (m),
 velocity (m/s) and acceleration (m/s²) in the world NED frame, shapes
@@ -15,7 +15,7 @@ import numpy as np
 
 from .errors import ParameterError
 
-__all__ = ["Hover", "Helix", "Lemniscate", "TRAJECTORIES"]
+__all__ = ["Hover", "Helix", "Lemniscate", "Waypoints", "TRAJECTORIES"]
 
 
 def _stack(*c):
@@ -91,4 +91,50 @@ class Lemniscate:
         return p, v, acc, np.full(t.shape, self.yaw)
 
 
-TRAJECTORIES = {"hover": Hover, "helix": Helix, "lemniscate": Lemniscate}
+@dataclass(frozen=True)
+class Waypoints:
+    """Rest-to-rest moves through ``points`` (m, NED) reached at ``times`` (s), holding in between.
+
+    Between consecutive waypoints the position follows the quintic
+    ``p_k + (p_{k+1} - p_k)·(10s³ - 15s⁴ + 6s⁵)``, ``s = (t - t_k)/(t_{k+1} - t_k)``
+    (zero velocity and acceleration at both ends); before ``times[0]`` and after
+    ``times[-1]`` the first and last points are held. Used to fly into a wall or
+    a pole and away again.
+    """
+
+    times: tuple[float, ...] = (0.0, 1.0)
+    points: tuple[tuple[float, float, float], ...] = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
+    yaw: float = 0.0
+
+    def __post_init__(self):
+        t = np.asarray(self.times, dtype=float)
+        P = np.asarray(self.points, dtype=float)
+        if t.ndim != 1 or len(t) < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise ParameterError("Waypoints.times",
+                                 f"must be finite and strictly increasing, got {self.times}")
+        if P.shape != (len(t), 3) or not np.all(np.isfinite(P)):
+            raise ParameterError("Waypoints.points", f"must be one finite (x, y, z) per time, got {P.shape}")
+
+    def sample(self, t):
+        t = np.asarray(t, dtype=float)
+        T = np.asarray(self.times, dtype=float)
+        P = np.asarray(self.points, dtype=float)
+        if len(T) == 1:
+            p = np.broadcast_to(P[0], t.shape + (3,)).copy()
+            z = np.zeros(t.shape + (3,))
+            return p, z, z.copy(), np.full(t.shape, self.yaw)
+        k = np.clip(np.searchsorted(T, t, side="right") - 1, 0, len(T) - 2)
+        h = T[k + 1] - T[k]
+        s = np.clip((t - T[k]) / h, 0.0, 1.0)
+        inside = ((t > T[0]) & (t < T[-1]))[..., None]
+        d = P[k + 1] - P[k]
+        b = 10 * s**3 - 15 * s**4 + 6 * s**5
+        db = (30 * s**2 - 60 * s**3 + 30 * s**4) / h
+        ddb = (60 * s - 180 * s**2 + 120 * s**3) / h**2
+        p = P[k] + d * b[..., None]
+        v = np.where(inside, d * db[..., None], 0.0)
+        a = np.where(inside, d * ddb[..., None], 0.0)
+        return p, v, a, np.full(t.shape, self.yaw)
+
+
+TRAJECTORIES = {"hover": Hover, "helix": Helix, "lemniscate": Lemniscate, "waypoints": Waypoints}

@@ -17,6 +17,9 @@ Modules
 :mod:`aerowrench.aero.drag`
     Lumped rotor drag (blade flapping + induced drag, SPEC §5 / seed eq. 14,
     corrected), its per-hub wrench, and parasitic body drag.
+:mod:`aerowrench.aero.params`
+    :class:`AeroParams`, the built-in plant's aerodynamics, with one preset per
+    vehicle preset and the source of every coefficient.
 """
 
 from __future__ import annotations
@@ -32,6 +35,7 @@ from .drag import (
     rotor_drag_wrench_B,
     rotor_hub_velocity_B,
 )
+from .params import AERO_PRESETS, AeroParams, aero_preset
 from .rotor import (
     K_F_DEFAULT,
     K_INFLOW_DEFAULT,
@@ -104,4 +108,8 @@ __all__ = [
     "rotor_drag_per_rotor_B",
     "rotor_drag_wrench_B",
     "body_drag_W",
+    # plant parameters
+    "AeroParams",
+    "AERO_PRESETS",
+    "aero_preset",
 ]

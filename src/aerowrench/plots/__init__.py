@@ -9,6 +9,7 @@ several runs.
 
 from __future__ import annotations
 
+from aerowrench.plots.contact import fig_contact_location
 from aerowrench.plots.figures import (
     FIGURES,
     fig_detection,
@@ -22,6 +23,7 @@ from aerowrench.plots.figures import (
 
 __all__ = [
     "FIGURES",
+    "fig_contact_location",
     "fig_detection",
     "fig_path3d",
     "fig_tracking",
