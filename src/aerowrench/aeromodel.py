@@ -200,13 +200,14 @@ class EstimatorAeroModel:
         return self.p_idle + self.aero_power(omega, v_r_B) / self.eta
 
     # ------------------------------------------------------------------ airspeed from measurements
-    def airspeed_from_force(self, f_ext_B, omega, power=None, sigma_f: float = 0.02,
+    def airspeed_from_force(self, f_ext_B, omega, power=None, sigma_f=None,
                             sigma_p: float | None = None, v0=None) -> np.ndarray:
         """Airspeed in the body frame (m/s) whose model force (and power) best explain the measurement.
 
         Nonlinear least squares (scipy.optimize.least_squares) per sample, on the force
         residual ``(f_model_B(ϖ, v) - f̂_ext_B)/sigma_f`` and, if ``power`` is given, the power
-        residuals ``(P_model,i - P_i)/sigma_p`` (``sigma_p`` default: the fit's power residual).
+        residuals ``(P_model,i - P_i)/sigma_p``. Defaults: the fit's own residuals (force per
+        body axis, N; power, W), so each is weighted by how well the model explains it.
 
         Parameters
         ----------
@@ -224,7 +225,9 @@ class EstimatorAeroModel:
         W = np.atleast_2d(np.asarray(omega, dtype=float))
         P = None if power is None else np.atleast_2d(np.asarray(power, dtype=float))
         if sigma_p is None:
-            sigma_p = float(self.report.get("power_residual_rms_W", 0.1)) or 0.1
+            sigma_p = max(float(self.report.get("power_residual_rms_W", 0.1)), 1e-6)
+        if sigma_f is None:
+            sigma_f = np.maximum(np.asarray(self.report.get("force_residual_rms_N", 0.02), dtype=float), 1e-6)
         out = np.zeros((F.shape[0], 3))
         for k in range(F.shape[0]):
             def res(v, k=k):

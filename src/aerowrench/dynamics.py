@@ -517,8 +517,9 @@ def integrate(x, omega, omega_cmd, dt, params: VehicleParams, F_W, F_B, P_B, M_B
         Aerodynamics (module doc, "Aerodynamics"); None: none (the kernel of SPEC §2 only).
     wind_W : (N, S, 3), optional
         Wind velocity (m/s, world NED) per physics step, held over it; default still air.
-    v_induced : (N, n), needed with ``aero``
-        Induced velocity per rotor (m/s): the Newton warm start, updated in place.
+    v_induced : (N, n), optional, with ``aero``
+        Induced velocity per rotor (m/s): the Newton warm start, updated in place (default:
+        the hover values of ``omega``, not kept).
 
     Returns
     -------
@@ -538,6 +539,8 @@ def integrate(x, omega, omega_cmd, dt, params: VehicleParams, F_W, F_B, P_B, M_B
                    params.tau_motor_up, params.tau_motor_down, F_W, F_B, P_B, M_B, tx, to)
     else:
         wind = np.zeros((N, S, 3)) if wind_W is None else np.ascontiguousarray(wind_W, dtype=float)
+        if v_induced is None:  # a fresh warm start at the hover values (not kept)
+            v_induced = np.abs(omega) * math.sqrt(params.k_f / (2.0 * aero.rho * params.rotor_area))
         _integrate_aero(x, omega, np.ascontiguousarray(cmd, dtype=float), float(dt), params.mass,
                         params.g, params.J, params.J_inv, params.k_f, params.k_m, params.r_B, params.spin,
                         params.tau_motor_up, params.tau_motor_down, F_W, F_B, P_B, M_B, wind,

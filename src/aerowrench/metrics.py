@@ -63,6 +63,37 @@ def _rise_time(t, est, true, onset, frac=0.6321205588285577):
     return math.nan
 
 
+def _wind_metrics(log, t, contact, settle) -> dict:
+    """Wind estimate and discrimination figures (runs with a wind estimator)."""
+    w_t, w_e = _vec(log, "true_wind_W"), _vec(log, "est_wind_W")
+    e = w_e - w_t
+    sp_t = np.linalg.norm(w_t[:, :2], axis=1)
+    sp_e = np.linalg.norm(w_e[:, :2], axis=1)
+    late = t >= t[0] + settle
+    out = {"wind_rmse_m_s": _rmse(e[late]),
+           "wind_speed_rmse_m_s": float(np.sqrt(np.mean((np.linalg.norm(w_e, axis=1)
+                                                         - np.linalg.norm(w_t, axis=1))[late] ** 2)))}
+    ang = np.degrees(np.abs(np.angle(np.exp(1j * (np.arctan2(w_e[:, 1], w_e[:, 0])
+                                                   - np.arctan2(w_t[:, 1], w_t[:, 0]))))))
+    sel = late & (sp_t > 2.0)
+    out["wind_direction_err_deg"] = float(np.sqrt(np.mean(ang[sel] ** 2))) if sel.any() else math.nan
+    del sp_e
+    fc_t, fc_e = _vec(log, "true_f_contact_W"), _vec(log, "est_f_contact_W")
+    ok = contact.copy()
+    r, _ = edges(contact)
+    for k in r:
+        ok &= ~((t >= t[k]) & (t < t[k] + settle))
+    out["contact_force_rmse_N"] = _rmse((fc_e - fc_t)[ok]) if ok.any() else math.nan
+    out["contact_force_rmse_all_N"] = _rmse((fc_e - fc_t)[contact]) if contact.any() else math.nan
+    if contact.any():
+        k0 = int(r[0])
+        base = w_e[max(k0 - 1, 0)]
+        out["wind_shift_during_contact_m_s"] = float(np.max(np.linalg.norm(w_e[contact] - base, axis=1)))
+    else:
+        out["wind_shift_during_contact_m_s"] = math.nan
+    return out
+
+
 def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
     """Metrics of one run (flat dict, JSON-ready; NaN where not applicable)."""
     t = log["t"].to_numpy()
@@ -112,7 +143,11 @@ def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
     m["disturbance_end_s"] = t_end
 
     contact = log["true_contact"].to_numpy()
-    cr, _ = edges(contact)
+    cr, cf = edges(contact)
+    if info.get("discrimination"):
+        # with an aerodynamic model the detectors look for contact, not for any wrench
+        dist, r, f = contact, cr, cf
+        m.update(_wind_metrics(log, t, contact, settle))
     # the estimate decays for a few 1/K after a release: no false alarm, the release latency
     quiet = ~dist.copy()
     for k in f:

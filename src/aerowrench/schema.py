@@ -64,6 +64,13 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
     ("cmd_omega", "rotors", "rad/s", "rotor speed commands after allocation and saturation"),
     ("est_f_ext_W", XYZ, "N", "estimated external force, world frame"),
     ("est_m_ext_B", XYZ, "N·m", "estimated external torque, body frame"),
+    ("est_wind_W", XYZ, "m/s", "estimated wind, world NED (wind-estimation runs only)"),
+    ("est_f_aero_W", XYZ, "N", "aerodynamic force predicted by the estimator's model at the estimated "
+     "airspeed, world frame"),
+    ("est_m_aero_B", XYZ, "N·m", "aerodynamic torque predicted by the estimator's model, body frame"),
+    ("est_f_contact_W", XYZ, "N", "estimated contact force: the external force less the aerodynamic model"),
+    ("est_m_contact_B", XYZ, "N·m", "estimated contact torque: the external torque less the aerodynamic "
+     "model"),
     ("est_contact_point_B", XYZ, "m", "estimated contact point on the hull, body FRD (particle-filter "
      "mean; NaN while no contact is flagged; localisation runs only)"),
     ("est_contact_point_std_B", XYZ, "m", "standard deviation of the contact point estimate per body axis "
@@ -73,6 +80,10 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
 
 #: Columns written only where the quantity exists (a plant with a motor power model).
 OPTIONAL: frozenset[str] = frozenset({"true_power", "true_aero_power", "meas_power"})
+
+#: Columns written only by runs with online wind estimation and discrimination.
+WIND: frozenset[str] = frozenset({"est_wind_W", "est_f_aero_W", "est_m_aero_B", "est_f_contact_W",
+                                  "est_m_contact_B"})
 
 #: Columns written only by runs with contact localisation (``simulate(..., localiser=...)``).
 LOCALISATION: frozenset[str] = frozenset({"true_contact_point_B", "est_contact_point_B",
@@ -89,7 +100,7 @@ def expand(base: str, comps: tuple[str, ...] | str, n_rotors: int) -> list[str]:
 
 
 def columns(n_rotors: int, prefixes: tuple[str, ...] | None = None, optional: bool = False,
-            localisation: bool = False) -> list[str]:
+            localisation: bool = False, wind: bool = False) -> list[str]:
     """All fixed column names for a vehicle with ``n_rotors`` rotors (detector columns excluded).
 
     ``optional``: include the :data:`OPTIONAL` ones (rotor power), which a run has only when
@@ -100,6 +111,8 @@ def columns(n_rotors: int, prefixes: tuple[str, ...] | None = None, optional: bo
         if base in OPTIONAL and not optional:
             continue
         if base in LOCALISATION and not localisation:
+            continue
+        if base in WIND and not wind:
             continue
         if prefixes is None or base == "t" or base.startswith(prefixes):
             out += expand(base, comps, n_rotors)

@@ -127,6 +127,7 @@ def simulate(
     wind=None,
     aero=None,
     localiser=None,
+    wind_estimator=None,
 ) -> SimResult:
     """Run one closed-loop simulation.
 
@@ -153,6 +154,12 @@ def simulate(
         Aerodynamics of the default plant (``plant`` not given). With ``wind`` and no
         ``aero``, the vehicle preset's own (:func:`aerowrench.aero.params.aero_preset` of
         ``vehicle.name``).
+    wind_estimator : WindEstimator, optional
+        Online wind estimation and discrimination (:mod:`aerowrench.wind_estimation`): its
+        aerodynamic model becomes a known term of the wrench estimator, whose output is then
+        the contact wrench; the detectors test that remainder, and the force-innovation test
+        (``det_nis_*``) joins them in ``det_contact_*`` (chi2 or nis), which gates the filter's
+        force measurement. The controller compensates the total (aero + contact).
     localiser : ContactLocaliser or True, optional
         Contact localisation (SPEC §6, :mod:`aerowrench.localisation`) on the
         estimated wrench while the chi-square detector flags a contact; True
@@ -207,7 +214,11 @@ def simulate(
     plant.reset(x0, om0)
 
     sensors = SensorModel(cfg.sensors, n, seed=cfg.seed)
-    est = make_estimator(cfg.estimator, model, cfg.estimator_gains)
+    west = wind_estimator
+    est = make_estimator(cfg.estimator, model, cfg.estimator_gains,
+                         model_wrench=None if west is None else west.model_wrench)
+    if west is not None:
+        west.reset()
     ctrl = TrackingController(model, cfg.controller_gains)
     if noise_covariance is None:
         noise_covariance = calibrate_noise(cfg.estimator, model, cfg.sensors,
@@ -216,12 +227,13 @@ def simulate(
         SeedDetector(cfg.seed_threshold),
         Chi2Detector(noise_covariance, dtc, cfg.false_alarm_rate, cfg.min_force, cfg.min_torque),
     ]
+    det_names = [d.name for d in detectors] + (["nis", "contact"] if west is not None else [])
 
     loc = _make_localiser(localiser, plant, vehicle)
     tr0 = plant.observe(F_W[0, 0], F_B[0, 0], P_B, M_B[0, 0], dist.is_contact, M_c[0, 0], **wind_now(0))
     has_power = tr0.power is not None
-    cols = (schema.columns(n, optional=has_power, localisation=loc is not None)
-            + [c for d in detectors for c in schema.detector_columns(d.name)])
+    cols = (schema.columns(n, optional=has_power, localisation=loc is not None, wind=west is not None)
+            + [c for d in det_names for c in schema.detector_columns(d)])
     idx = {c: i for i, c in enumerate(cols)}
     L = np.zeros((K, len(cols)))
     phys = [] if cfg.log_physics else None
@@ -238,6 +250,7 @@ def simulate(
     any_dist |= np.abs(W).sum(2) > 0
     f_hat = np.zeros(3)
     m_hat = np.zeros(3)
+    contact_prev = False
     report_every = max(1, K // 100)
     wall0 = time.perf_counter()
     for k in range(K):
@@ -246,7 +259,12 @@ def simulate(
                                               **wind_now(k))
         x = tr.x
         meas = sensors.measure(t, dtc, x[0:3], x[3:6], x[6:10], x[10:13], tr.acc_B, tr.omega, tr.power)
+        if west is not None:
+            w_hat = west.update(meas, contact_prev)
         f_hat, m_hat = est.update(meas, dtc)
+        if west is not None:
+            f_c, m_c = f_hat, m_hat  # the remainder is the contact wrench
+            f_hat, m_hat = f_c + west.f_aero_W, m_c + west.m_aero_B
         T, m_cmd, om_cmd = ctrl((ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]), meas, f_hat, m_hat)
         L[k, 0] = t
         put("true_p_W_x", k, x[0:3])
@@ -286,9 +304,31 @@ def simulate(
         put("cmd_omega_0", k, om_cmd)
         put("est_f_ext_W_x", k, f_hat)
         put("est_m_ext_B_x", k, m_hat)
-        for d in detectors:
-            stat, thr, flag = d.update(f_hat, m_hat, m_cmd)
-            put(f"det_{d.name}_stat", k, [stat, thr, flag])
+        if west is None:
+            for d in detectors:
+                stat, thr, flag = d.update(f_hat, m_hat, m_cmd)
+                put(f"det_{d.name}_stat", k, [stat, thr, flag])
+        else:
+            put("est_wind_W_x", k, w_hat)
+            put("est_f_aero_W_x", k, west.f_aero_W)
+            put("est_m_aero_B_x", k, west.m_aero_B)
+            put("est_f_contact_W_x", k, f_c)
+            put("est_m_contact_B_x", k, m_c)
+            # seed eq. 23-26 with the aerodynamic torque model: residual m_aero - m̂_ext = -m̂_contact
+            s_stat = float(np.linalg.norm(m_c))
+            put("det_seed_stat", k, [s_stat, cfg.seed_threshold,
+                                     s_stat > cfg.seed_threshold and t >= west.params.arm_time])
+            rel = west.params.model_rel_force
+            xv = np.concatenate([(rel * west.f_aero_W) ** 2, (rel * west.m_aero_B) ** 2])
+            stat, thr, c_flag = detectors[1].update(f_c, m_c, extra_var=xv)
+            put("det_chi2_stat", k, [stat, thr, c_flag])
+            armed = t >= west.params.arm_time
+            c_flag = c_flag and armed
+            L[k, idx["det_chi2_flag"]] = c_flag
+            n_flag = armed and west.nis_force > west.gate
+            put("det_nis_stat", k, [west.nis_force, west.gate, n_flag])
+            contact_prev = bool(c_flag or n_flag)
+            put("det_contact_stat", k, [float(contact_prev), 0.5, contact_prev])
         if loc is not None:
             _localise(loc, put, k, tr, meas, f_hat, m_hat, bool(L[k, idx["det_chi2_flag"]]), dtc,
                       F_W[k, 0], F_B[k, 0], P_B, is_contact)
@@ -300,7 +340,7 @@ def simulate(
     wall = time.perf_counter() - wall0
 
     log = pd.DataFrame(L, columns=cols)
-    for c in ["true_contact", "true_disturbed"] + [f"det_{d.name}_flag" for d in detectors]:
+    for c in ["true_contact", "true_disturbed"] + [f"det_{d}_flag" for d in det_names]:
         log[c] = log[c].astype(bool)
     physics = None
     if phys is not None:
@@ -317,6 +357,7 @@ def simulate(
         "vehicle": vehicle.name,
         "plant": getattr(plant, "name", type(plant).__name__),
         "chi2_threshold": detectors[1].threshold,
+        "discrimination": west is not None,
     }
     metrics = compute_metrics(log, cfg, info)
     if loc is not None:

@@ -9,9 +9,9 @@ The vehicle is held in **closed-loop position hold** (the library's own tracking
 controller, estimator and sensors, through :func:`aerowrench.simulation.simulate`,
 on the aerodynamic plant :class:`aerowrench.dynamics.RigidBodyPlant` ``aero=``), not
 trimmed analytically: it finds its own attitude and rotor speeds against the wind, as a
-vehicle on a tunnel's test stand free to tilt would. The wind ramps up over ``ramp_s``
-(from still air) and holds; after ``settle_s`` in all, the measurements are averaged over
-``record_s``. What is swept (:class:`TunnelConfig`):
+vehicle on a tunnel's test stand free to tilt would (hold gains :data:`HOLD_GAINS`). The wind
+ramps up over ``ramp_s`` (from still air) and holds; after ``settle_s`` in all, the
+measurements are averaged over ``record_s``. What is swept (:class:`TunnelConfig`):
 
 - horizontal wind speed (default 0-12 m/s) and direction (``directions`` azimuths,
   evenly spaced; speed 0 once);
@@ -27,7 +27,8 @@ force and torque, the commanded thrust) and, as reference, the true airspeed and
 true aerodynamic wrench. The plant's aerodynamic coefficients are *not* stored: only the
 name of its preset, so that :func:`fit_aero` cannot read them.
 
-Fitting (:func:`fit_aero`) is in :mod:`aerowrench.aeromodel`.
+:func:`fit_aero` identifies the estimator's model (:class:`aerowrench.aeromodel.EstimatorAeroModel`)
+from a data set; results and commands in ``docs/windtunnel.md``.
 """
 
 from __future__ import annotations
