@@ -169,6 +169,20 @@ def cmd_sweep(args) -> int:
     return 0
 
 
+def cmd_wind_table(args) -> int:
+    from .atomic import write_json
+    from .wind_table import format_table, steady_wind_table, summarise
+
+    rows = steady_wind_table(args.vehicle, tuple(args.methods), tuple(args.speeds), args.directions,
+                             args.duration, workers=args.workers)
+    summ = summarise(rows)
+    print(format_table(summ))
+    if args.out:
+        write_json(args.out, {"summary": summ, "cases": rows})
+        print(f"wrote {args.out}")
+    return 0
+
+
 def cmd_estimate(args) -> int:
     from .offline import estimate_log
 
@@ -319,6 +333,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--estimator", choices=ESTIMATORS, default=None)
     p.add_argument("--out", default=None, help="output folder (default runs/sweep_<scenario>)")
     p.set_defaults(func=cmd_sweep)
+
+    p = sub.add_parser("wind-table", help="steady-wind accuracy of each online wind estimator (table)")
+    p.add_argument("--vehicle", default="seed")
+    p.add_argument("--methods", nargs="+", default=["power", "force", "mlp", "fusion"],
+                   choices=["power", "force", "mlp", "fusion"])
+    p.add_argument("--speeds", nargs="+", type=float, default=[0.0, 2.0, 4.0, 6.0, 8.0, 10.0], help="m/s")
+    p.add_argument("--directions", type=int, default=8)
+    p.add_argument("--duration", type=float, default=8.0, help="s per case")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--out", default=None, help="JSON file for every case")
+    p.set_defaults(func=cmd_wind_table)
 
     p = sub.add_parser("estimate", help="estimate wrench and contact from a PX4 ULog or CSV/Parquet log")
     p.add_argument("log")

@@ -22,6 +22,8 @@ import pandas as pd
 __all__ = ["compute_metrics", "edges", "recovery_time"]
 
 TOL_RECOVERY_M = 0.05
+#: a contact not flagged within this time of its onset counts as missed (latency inf)
+LATENCY_WINDOW_S = 5.0
 
 
 def _vec(df: pd.DataFrame, base: str) -> np.ndarray:
@@ -158,7 +160,7 @@ def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
         flag = log[f"det_{name}_flag"].to_numpy()
         lat = []
         for k in cr:
-            hit = np.flatnonzero(flag[k:k + int(round(1.0 / dt)) + 1])
+            hit = np.flatnonzero(flag[k:k + int(round(LATENCY_WINDOW_S / dt)) + 1])
             lat.append(float(hit[0] * dt) if hit.size else math.inf)
         fr, _ = edges(flag & quiet)
         first_onset = t[r[0]] if r.size else math.inf

@@ -33,6 +33,13 @@ def evaluate_checks(sc: Scenario, metrics: dict, detector: str = "chi2") -> dict
         out["detected_in_time"] = bool(lat) and all(x <= c.detect_within for x in lat)
     if c.no_detection_before_onset:
         out["no_detection_before_onset"] = not metrics[f"{detector}_detected_before_onset"]
+    if c.max_wind_rmse is not None:
+        out["wind_rmse_ok"] = bool(metrics.get("wind_rmse_m_s", math.inf) <= c.max_wind_rmse)
+    if c.max_contact_force_rmse is not None:
+        out["contact_force_rmse_ok"] = bool(metrics.get("contact_force_rmse_N", math.inf)
+                                            <= c.max_contact_force_rmse)
+    if c.max_false_alarms is not None:
+        out["false_alarms_ok"] = bool(metrics[f"{detector}_false_alarm_events"] <= c.max_false_alarms)
     out["all_passed"] = all(out.values())
     return out
 
@@ -98,9 +105,15 @@ def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | 
         extra["plant"] = pl
         if sc.world is not None and sc.world.localise and pl.world.has_contacts:
             extra["localiser"] = True
-    res = simulate(sc.build_vehicle(), sc.build_trajectory(), sc.build_disturbances(), cfg,
-                   progress=progress, **extra)
-    checks = evaluate_checks(sc, res.metrics)
+    veh = sc.build_vehicle()
+    wind = sc.build_wind()
+    if wind is not None:
+        extra["wind"] = wind
+        west = sc.build_wind_estimator(veh, cfg)
+        if west is not None:
+            extra["wind_estimator"] = west
+    res = simulate(veh, sc.build_trajectory(), sc.build_disturbances(), cfg, progress=progress, **extra)
+    checks = evaluate_checks(sc, res.metrics, detector="contact" if "wind_estimator" in extra else "chi2")
     files = write_run(sc, res, checks, out_dir, fmt, figures) if out_dir is not None else {}
     return RunOutput(sc, res, checks, out_dir, files)
 

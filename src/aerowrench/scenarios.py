@@ -161,8 +161,42 @@ ProfileSpec = Annotated[ConstantP | BoxP | PulseP | PiecewiseP | RandomP, Field(
 
 class RandomDirection(_M):
     seed: int = 0
-    magnitude: float = Field(1.0, gt=0, description="N or N·m")
+    magnitude: float | tuple[float, float] = Field(1.0, description="N; [lo, hi]: drawn uniformly")
     horizontal: bool = False
+
+
+class RandomPoint(_M):
+    seed: int = 0
+    low: Vec3 = Field(description="m, body FRD: lower corner of the box the point is drawn from")
+    high: Vec3 = Field(description="m, body FRD: upper corner")
+
+
+class WindSpec(_M):
+    """Physical wind (needs the plant's aerodynamics). Ranges [lo, hi] are drawn with the seed."""
+
+    type: Literal["constant", "dryden", "gust", "sinusoid"] = "constant"
+    speed: float | tuple[float, float] = Field(0.0, description="m/s, horizontal mean wind")
+    direction_from: float | tuple[float, float] = Field(0.0, description="rad, meteorological (from)")
+    vertical: float = Field(0.0, description="m/s, NED (positive = downdraft)")
+    intensity: str | float = "light"
+    altitude: float = Field(10.0, gt=0, description="m, for the Dryden length scales")
+    gust_start: float = Field(0.0, ge=0, description="s")
+    gust_duration: float = Field(2.0, gt=0, description="s")
+    gust_amplitude: Vec3 = Field((0.0, 0.0, 0.0), description="m/s, world NED peak of the 1-cos gust")
+    frequency_hz: float = Field(0.2, gt=0, description="Hz (sinusoid)")
+    amplitude: Vec3 = Field((0.0, 0.0, 0.0), description="m/s (sinusoid)")
+    seed: int = 0
+
+
+class WindEstimationSpec(_M):
+    """Online wind estimation and discrimination (:mod:`aerowrench.wind_estimation`)."""
+
+    method: Literal["power", "force", "mlp", "fusion"] = "fusion"
+    model: str | None = Field(None, description="aero model file (.npz from fit-aero); default "
+                              "models/<vehicle preset>.aero.npz of the repository")
+    q_wind: float = Field(2.0, gt=0, description="m²/s³")
+    model_rel_force: float = Field(0.15, gt=0)
+    power_test: bool = False
 
 
 class ForceSpec(_M):
@@ -171,6 +205,7 @@ class ForceSpec(_M):
     vector: Vec3 | None = Field(None, description="N at profile gain 1")
     random_direction: RandomDirection | None = None
     point: Vec3 = Field((0.0, 0.0, 0.0), description="m, body FRD")
+    random_point: RandomPoint | None = None
     frame: Literal["W", "B"] = "W"
     profile: list[ProfileSpec] = Field(min_length=1)
     note: str = ""
@@ -200,6 +235,9 @@ class ChecksSpec(_M):
     recover_by: float | None = Field(None, gt=0, description="s: back within 5 cm and staying")
     detect_within: float | None = Field(None, gt=0, description="s after each contact onset")
     no_detection_before_onset: bool = True
+    max_wind_rmse: float | None = Field(None, gt=0, description="m/s")
+    max_contact_force_rmse: float | None = Field(None, gt=0, description="N")
+    max_false_alarms: int | None = Field(None, ge=0)
 
 
 class WallSpec(_M):
@@ -261,6 +299,8 @@ class Scenario(_M):
     controller: ControllerSpec = ControllerSpec()
     trajectory: TrajectorySpec = HoverSpec(type="hover")
     disturbance: list[DisturbanceSpec] = []
+    wind: WindSpec | None = None
+    wind_estimation: WindEstimationSpec | None = None
     checks: ChecksSpec = ChecksSpec()
     world: WorldSpec | None = None
 
@@ -283,6 +323,56 @@ class Scenario(_M):
         if t.type == "waypoints":
             return traj.Waypoints(tuple(t.times), tuple(t.points), t.yaw)
         return {"hover": traj.Hover, "helix": traj.Helix, "lemniscate": traj.Lemniscate}[t.type](**d)
+
+    @staticmethod
+    def _draw(v, rng) -> float:
+        return float(rng.uniform(v[0], v[1])) if isinstance(v, tuple) else float(v)
+
+    def build_wind(self):
+        """The wind field (:mod:`aerowrench.aero.wind`), or None."""
+        from .aero import wind as aw
+
+        w = self.wind
+        if w is None:
+            return None
+        rng = np.random.default_rng(self._seed(w.seed))
+        speed = self._draw(w.speed, rng)
+        dirn = self._draw(w.direction_from, rng)
+        try:
+            if w.type == "constant":
+                return aw.ConstantWind(speed, dirn, w.vertical)
+            mean = np.asarray(aw.ConstantWind(speed, dirn, w.vertical).velocity_W(np.zeros(1))[0])
+            if w.type == "dryden":
+                return aw.DrydenTurbulence(tuple(mean), intensity=w.intensity, altitude_m=w.altitude,
+                                           seed=self._seed(w.seed + 1))
+            if w.type == "gust":
+                return aw.SumWind((aw.ConstantWind(speed, dirn, w.vertical),
+                                   aw.OneMinusCosineGust(w.gust_start, w.gust_duration, w.gust_amplitude)))
+            return aw.SinusoidalWind(tuple(mean), w.amplitude, w.frequency_hz)
+        except ValueError as e:
+            raise ScenarioError(f"{self.name}: wind: {e}") from None
+
+    def build_wind_estimator(self, vehicle, config):
+        """The online wind estimator of ``[wind_estimation]``, or None."""
+        if self.wind_estimation is None:
+            return None
+        from .aeromodel import EstimatorAeroModel
+        from .wind_estimation import WindEstimator, WindEstimatorParams
+
+        we = self.wind_estimation
+        path = Path(we.model) if we.model else models_dir() / f"{self.vehicle.preset}.aero.npz"
+        if not path.exists():
+            raise ScenarioError(f"{self.name}: wind_estimation.model: no file {path} (make one with "
+                                "'aerowrench wind-tunnel' and 'aerowrench fit-aero')")
+        model = EstimatorAeroModel.load(path)
+        try:
+            return WindEstimator(model, vehicle, config.sensors,
+                                 WindEstimatorParams(we.method, q_wind=we.q_wind,
+                                                     model_rel_force=we.model_rel_force,
+                                                     power_test=we.power_test),
+                                 config.dt_control)
+        except ParameterError as e:
+            raise ScenarioError(f"{self.name}: wind_estimation: {e}") from None
 
     def _seed(self, s: int) -> int:
         return int(np.random.SeedSequence([s, self.sim.seed]).generate_state(1)[0])
@@ -319,8 +409,14 @@ class Scenario(_M):
                         u = rng.standard_normal(3)
                         if rd.horizontal:
                             u[2] = 0.0
-                        vec = tuple(rd.magnitude * u / np.linalg.norm(u))
-                    items.append(dist.PointForce(vec, d.point, self._profile(d.profile), d.frame, d.kind))
+                        mag = self._draw(rd.magnitude, rng)
+                        vec = tuple(mag * u / np.linalg.norm(u))
+                    point = d.point
+                    if d.random_point is not None:
+                        rp = d.random_point
+                        rng = np.random.default_rng(self._seed(rp.seed))
+                        point = tuple(rng.uniform(rp.low, rp.high))
+                    items.append(dist.PointForce(vec, point, self._profile(d.profile), d.frame, d.kind))
                 elif d.type == "torque":
                     items.append(dist.Torque(d.vector, self._profile(d.profile), d.kind))
                 else:
@@ -437,10 +533,19 @@ def load_scenario(path: str | Path) -> Scenario:
         sc.build_trajectory()
         sc.build_disturbances()
         sc.build_config()
+        sc.build_wind()
+        if sc.wind_estimation is not None and sc.wind is None:
+            raise ScenarioError(f"{path}: wind_estimation needs a [wind] section (use speed = 0 for calm "
+                                "air): the estimator's model needs the plant's aerodynamics")
         sc.build_world()
     except ParameterError as e:
         raise ScenarioError(f"{path}: {e}") from None
     return sc
+
+
+def models_dir() -> Path:
+    """The repository's ``models/`` folder of fitted aerodynamic models."""
+    return Path(__file__).resolve().parents[2] / "models"
 
 
 def scenario_dir() -> Path:

@@ -227,7 +227,7 @@ def simulate(
         SeedDetector(cfg.seed_threshold),
         Chi2Detector(noise_covariance, dtc, cfg.false_alarm_rate, cfg.min_force, cfg.min_torque),
     ]
-    det_names = [d.name for d in detectors] + (["nis", "contact"] if west is not None else [])
+    det_names = [d.name for d in detectors] + (["nis", "power", "contact"] if west is not None else [])
 
     loc = _make_localiser(localiser, plant, vehicle)
     tr0 = plant.observe(F_W[0, 0], F_B[0, 0], P_B, M_B[0, 0], dist.is_contact, M_c[0, 0], **wind_now(0))
@@ -318,8 +318,11 @@ def simulate(
             s_stat = float(np.linalg.norm(m_c))
             put("det_seed_stat", k, [s_stat, cfg.seed_threshold,
                                      s_stat > cfg.seed_threshold and t >= west.params.arm_time])
-            rel = west.params.model_rel_force
-            xv = np.concatenate([(rel * west.f_aero_W) ** 2, (rel * west.m_aero_B) ** 2])
+            wp = west.params
+            rel = wp.model_rel_force
+            thr2 = detectors[1].threshold
+            xv = np.concatenate([(rel * west.f_aero_W) ** 2 + wp.min_contact_force**2 / thr2,
+                                 (rel * west.m_aero_B) ** 2 + wp.min_contact_torque**2 / thr2])
             stat, thr, c_flag = detectors[1].update(f_c, m_c, extra_var=xv)
             put("det_chi2_stat", k, [stat, thr, c_flag])
             armed = t >= west.params.arm_time
@@ -327,6 +330,9 @@ def simulate(
             L[k, idx["det_chi2_flag"]] = c_flag
             n_flag = armed and west.nis_force > west.gate
             put("det_nis_stat", k, [west.nis_force, west.gate, n_flag])
+            p_flag = armed and wp.power_test and west.nis_power_avg > west.power_gate
+            put("det_power_stat", k, [west.nis_power_avg, west.power_gate, p_flag])
+            n_flag = n_flag or p_flag
             contact_prev = bool(c_flag or n_flag)
             put("det_contact_stat", k, [float(contact_prev), 0.5, contact_prev])
         if loc is not None:

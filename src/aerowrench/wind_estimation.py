@@ -151,6 +151,13 @@ def _ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f
     yf = y[:3].copy()
     nis_f = yf @ np.linalg.solve(Sf, yf)
     out[0] = nis_f
+    # power NIS (before update)
+    Hp = H[3:]
+    Sp = Hp @ Pc @ Hp.T
+    for i in range(n):
+        Sp[i, i] += Rn[3 + i]
+    yp = y[3:].copy()
+    out[9] = yp @ np.linalg.solve(Sp, yp)
     sel = np.zeros(3 + n, dtype=np.bool_)
     if use_f and nis_f < gate_f:
         sel[:3] = True
@@ -213,6 +220,17 @@ class WindEstimatorParams:
         contact (powers alone would otherwise let the unobservable direction wander).
     arm_time : float
         Start-up time (s) during which no contact is declared while the filters converge.
+    power_window : float
+        Time constant (s) of the averaged power-innovation test, which catches a contact that
+        grows too slowly for the per-sample force gate (the filter would take it for wind, and
+        the powers then disagree).
+    power_test : bool
+        Use the averaged power-innovation test in detection. Off by default: in moderate
+        turbulence the filter's wind lags the powers and the test false-alarms (measured in
+        ``dryden_hover``); on in steady wind it catches slowly growing contacts (``tether_wind``).
+    min_contact_force, min_contact_torque : float
+        Floors of the contact-wrench test in wind (N, N·m): what the aerodynamic model's
+        unsteady error (turbulence, lag) can produce alone.
     """
 
     method: str = "fusion"
@@ -224,13 +242,17 @@ class WindEstimatorParams:
     mlp_tau: float = 0.3
     q_contact_factor: float = 0.001
     arm_time: float = 1.5
+    power_window: float = 0.5
+    power_test: bool = False
+    min_contact_force: float = 0.25
+    min_contact_torque: float = 0.02
 
     def __post_init__(self):
         if self.method not in WIND_METHODS:
             raise ParameterError("wind.method", f"unknown method {self.method!r}; known: "
                                  f"{', '.join(WIND_METHODS)}")
         for f in ("q_wind", "sigma_p0", "model_rel_force", "power_model_W", "false_alarm_rate", "mlp_tau",
-                  "q_contact_factor", "arm_time"):
+                  "q_contact_factor", "arm_time", "power_window", "min_contact_force", "min_contact_torque"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"wind.{f}", f"must be finite and > 0, got {v!r}")
@@ -267,6 +289,10 @@ class WindEstimator:
         sig_om_T = 2 * vehicle.k_f * vehicle.hover_omega * s["omega"] * math.sqrt(vehicle.n_rotors)
         self.sig_f = np.array([m * s["acc"], m * s["acc"], math.hypot(m * s["acc"], sig_om_T)]) + 0.005
         self.gate = float(stats.chi2.isf(self.params.false_alarm_rate * dt, 3))
+        # power consistency: an exponential average (τ) of the power NIS; ~2τ/dt samples' worth
+        N = 2.0 * self.params.power_window / dt
+        self._ema_a = -math.expm1(-dt / self.params.power_window)
+        self.power_gate = float(stats.chi2.isf(self.params.false_alarm_rate * dt, N * vehicle.n_rotors) / N)
         self.rpos = np.ascontiguousarray(model.rotor_positions, float)
         self._sensors = sensors
         self.reset()
@@ -277,6 +303,7 @@ class WindEstimator:
         self.x = np.zeros(3)
         self.P = np.eye(3) * self.params.sigma_p0**2
         self.nis_force = 0.0
+        self.nis_power_avg = float(self.vehicle.n_rotors)
         self.force_used = False
         self._mlp_state = None
 
@@ -305,7 +332,7 @@ class WindEstimator:
         Pm = meas.power if meas.power is not None else np.zeros(self.vehicle.n_rotors)
         f_rot, _ = rotor_wrench(meas.omega, self.vehicle)
         fm = self.vehicle.mass * meas.acc_B - f_rot
-        out = np.zeros(9)
+        out = np.zeros(10)
         mo = self.model
         q = self.params.q_wind * (self.params.q_contact_factor if contact else 1.0)
         _ekf_step(self.x, self.P, q, self.dt, np.ascontiguousarray(R), meas.v_W,
@@ -315,6 +342,9 @@ class WindEstimator:
                   mo.eta, mo.p_idle, INFLOW_NEWTON, out)
         self.nis_force = float(out[0])
         self.force_used = bool(out[2])
+        if use_p:
+            a = self._ema_a
+            self.nis_power_avg += a * (float(out[9]) - self.nis_power_avg)
         self.f_aero_W = out[3:6].copy()
         self.m_aero_B = out[6:9].copy()
         return self.x.copy()
