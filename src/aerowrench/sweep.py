@@ -48,7 +48,11 @@ def _one(args):
     w = int(round(window / dt))
     out = {"seed": seed, "metrics": {k: v for k, v in o.result.metrics.items() if not isinstance(v, list)},
            "latencies": {}, "onset_max": {}, "quiet_max": {}, "quiet_s": 0.0}
-    quiet = ~dist
+    quiet = np.ones(len(t), bool)
+    if "est_wind_W_x" in log.columns:
+        dist = contact  # with discrimination the detectors look for contact, wind is not a positive
+        quiet &= t >= 1.5  # the wind filter's start-up, when no detector may flag (arm_time)
+    quiet &= ~dist
     # exclude the estimator's decay after each release, as the metrics do
     K = min(min(o.scenario.sim.k_f, o.scenario.sim.k_m), 1e9)
     _, f = edges(dist)
