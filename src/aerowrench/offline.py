@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .atomic import atomic_path, write_json
+from .atomic import write_frame, write_json
 from .detection import Chi2Detector, calibrate_noise
 from .errors import LogError, ParameterError
 from .estimation import EstimatorGains, make_estimator
@@ -237,13 +237,7 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, estimator: str
     if out_dir is not None:
         out_dir = Path(out_dir)
         out_dir.mkdir(parents=True, exist_ok=True)
-        lp = out_dir / f"estimate.{fmt}"
-        with atomic_path(lp) as tmp:
-            if fmt == "parquet":
-                df.to_parquet(tmp, index=False)
-            else:
-                df.to_csv(tmp, index=False, float_format="%.17g")
-        res.files["log"] = lp
+        res.files["log"] = write_frame(df, out_dir / f"estimate.{fmt}")
         res.files["metrics"] = write_json(out_dir / "metrics.json", metrics)
         if figures:
             from .plots import save_run_figures

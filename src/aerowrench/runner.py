@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from .atomic import atomic_path, write_json
+from .atomic import write_frame, write_json
 from .scenarios import Scenario, find_scenario, list_scenarios, load_scenario
 from .simulation import SimResult, simulate
 
@@ -50,21 +50,9 @@ def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {}
-    log_path = out_dir / f"log.{fmt}"
-    with atomic_path(log_path) as tmp:
-        if fmt == "parquet":
-            res.log.to_parquet(tmp, index=False)
-        else:
-            res.log.to_csv(tmp, index=False, float_format="%.17g")
-    files["log"] = log_path
+    files["log"] = write_frame(res.log, out_dir / f"log.{fmt}")
     if res.physics is not None:
-        p = out_dir / f"truth_physics.{fmt}"
-        with atomic_path(p) as tmp:
-            if fmt == "parquet":
-                res.physics.to_parquet(tmp, index=False)
-            else:
-                res.physics.to_csv(tmp, index=False, float_format="%.17g")
-        files["truth_physics"] = p
+        files["truth_physics"] = write_frame(res.physics, out_dir / f"truth_physics.{fmt}")
     metrics = dict(res.metrics)
     metrics["scenario"] = sc.name
     metrics["paper"] = sc.paper
