@@ -256,3 +256,12 @@ def test_write_index(tmp_path):
 def test_write_index_empty(tmp_path):
     text = write_index([], tmp_path / "index.md", title="none").read_text(encoding="utf-8")
     assert text.startswith("# none")
+
+
+def test_discrimination_figure_written_for_wind_runs(tmp_path):
+    from aerowrench.runner import run_scenario
+
+    o = run_scenario("wind_push_5ms", tmp_path / "r", figures=True, duration=4.0)
+    png = tmp_path / "r" / "discrimination.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
+    assert "discrimination" in o.files

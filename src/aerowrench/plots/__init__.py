@@ -20,10 +20,12 @@ from aerowrench.plots.figures import (
     save_run_figures,
     write_index,
 )
+from aerowrench.plots.wind import fig_discrimination
 
 __all__ = [
     "FIGURES",
     "fig_contact_location",
+    "fig_discrimination",
     "fig_detection",
     "fig_path3d",
     "fig_tracking",

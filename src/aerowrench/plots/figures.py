@@ -690,6 +690,11 @@ def save_run_figures(
     paths: dict[str, Path] = {}
     for name, make in FIGURES.items():
         paths[name] = save_figure(make(df, title=title), out / f"{prefix}{name}.png", dpi=dpi)
+    from .wind import fig_discrimination, has_discrimination
+
+    if has_discrimination(df):
+        paths["discrimination"] = save_figure(fig_discrimination(df, title=title),
+                                              out / f"{prefix}discrimination.png", dpi=dpi)
     return paths
 
 
