@@ -93,6 +93,9 @@ class SensorParams:
         Motor power white noise relative to the reading (1-sigma fraction).
     power_noise_abs : float
         Motor power white noise independent of the reading (W); the two add in quadrature.
+    omega_rate_hz, power_rate_hz : float
+        Sample rates of the rotor speed and motor power telemetry (Hz); between samples the last
+        value is held. 0: a new sample every control step.
     name : str
     """
 
@@ -106,6 +109,8 @@ class SensorParams:
     att_noise: float = 0.0
     power_noise_rel: float = 0.0
     power_noise_abs: float = 0.0
+    omega_rate_hz: float = 0.0
+    power_rate_hz: float = 0.0
     name: str = "custom"
 
     def __post_init__(self) -> None:
@@ -119,7 +124,8 @@ class SensorParams:
     @property
     def is_perfect(self) -> bool:
         """True when every noise and bias figure is zero (the name plays no part)."""
-        return all(getattr(self, f) == 0 for f in self.__dataclass_fields__ if f != "name")
+        return all(getattr(self, f) == 0 for f in self.__dataclass_fields__
+                   if f not in ("name", "omega_rate_hz", "power_rate_hz"))
 
     def sample_std(self, dt: float) -> dict[str, float]:
         """Per-sample white-noise standard deviations at sample period ``dt`` (s)."""
@@ -170,6 +176,17 @@ class SensorModel:
         self.power_rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(1)[0])
         self.acc_bias = self.rng.normal(0.0, params.accel_bias, 3)
         self.gyro_bias = self.rng.normal(0.0, params.gyro_bias, 3)
+        self._held = {}
+
+    def _hold(self, key: str, rate: float, t: float, value):
+        """Zero-order hold of a telemetry channel sampled at ``rate`` Hz (0: every call)."""
+        if value is None or rate <= 0:
+            return value
+        last = self._held.get(key)
+        if last is None or t - last[0] >= 1.0 / rate - 1e-9:
+            self._held[key] = (t, value)
+            return value
+        return last[1]
 
     def measure(
         self,
@@ -209,8 +226,11 @@ class SensorModel:
         """
         p = self.params
         if p.is_perfect:  # by the numbers, not the name: replace(PERFECT, ...) adds noise
-            return Measurement(t, acc_B.copy(), w_B.copy(), omega.copy(), p_W.copy(), v_W.copy(),
-                               q_WB.copy(), None if power is None else np.array(power, dtype=float))
+            return Measurement(t, acc_B.copy(), w_B.copy(),
+                               self._hold("omega", p.omega_rate_hz, t, omega.copy()), p_W.copy(),
+                               v_W.copy(), q_WB.copy(),
+                               self._hold("power", p.power_rate_hz, t,
+                                          None if power is None else np.array(power, dtype=float)))
         s = p.sample_std(dt)
         n = self.rng.standard_normal(15 + self.n_rotors)
         q = quat_mul(q_WB, quat_exp(s["att"] * n[12:15]))
@@ -223,9 +243,9 @@ class SensorModel:
             t,
             acc_B + self.acc_bias + s["acc"] * n[0:3],
             w_B + self.gyro_bias + s["gyro"] * n[3:6],
-            omega + s["omega"] * n[15:],
+            self._hold("omega", p.omega_rate_hz, t, omega + s["omega"] * n[15:]),
             p_W + s["pos"] * n[6:9],
             v_W + s["vel"] * n[9:12],
             q,
-            P,
+            self._hold("power", p.power_rate_hz, t, P),
         )
