@@ -186,6 +186,28 @@ def _ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f
         out[6 + i] = m0[i]
 
 
+@nb.njit(cache=True)
+def _prep(q, w, acc, mass, k_f, Pm, rel, abs_, model_W, R, fm, sig_p):
+    """Attitude matrix, instantaneous external force ``m a_B - f_B`` and power sigmas, compiled."""
+    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
+    R[0, 0] = 1 - 2 * (qy * qy + qz * qz)
+    R[0, 1] = 2 * (qx * qy - qw * qz)
+    R[0, 2] = 2 * (qx * qz + qw * qy)
+    R[1, 0] = 2 * (qx * qy + qw * qz)
+    R[1, 1] = 1 - 2 * (qx * qx + qz * qz)
+    R[1, 2] = 2 * (qy * qz - qw * qx)
+    R[2, 0] = 2 * (qx * qz - qw * qy)
+    R[2, 1] = 2 * (qy * qz + qw * qx)
+    R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
+    T = 0.0
+    for i in range(w.shape[0]):
+        T += k_f * w[i] * w[i]
+        sig_p[i] = math.sqrt((rel * Pm[i]) ** 2 + abs_ * abs_ + model_W * model_W)
+    fm[0] = mass * acc[0]
+    fm[1] = mass * acc[1]
+    fm[2] = mass * acc[2] + T
+
+
 def model_eval(model: EstimatorAeroModel, omega, v_r_B):
     """Compiled model: ``(f_B (3,), m_B (3,), P_el (n,))`` at one sample (tests compare it with numpy)."""
     n = model.n_rotors
@@ -295,6 +317,9 @@ class WindEstimator:
         self.power_gate = float(stats.chi2.isf(self.params.false_alarm_rate * dt, N * vehicle.n_rotors) / N)
         self.rpos = np.ascontiguousarray(model.rotor_positions, float)
         self._sensors = sensors
+        n = vehicle.n_rotors
+        self._R, self._fm, self._sigp, self._out = np.empty((3, 3)), np.empty(3), np.empty(n), np.zeros(10)
+        self._zeros_n = np.zeros(n)
         self.reset()
 
     def reset(self):
@@ -307,15 +332,11 @@ class WindEstimator:
         self.force_used = False
         self._mlp_state = None
 
-    def _sig_p(self, P):
-        sp = self._sensors
-        return np.sqrt((sp.power_noise_rel * P) ** 2 + sp.power_noise_abs**2 + self.params.power_model_W**2)
-
     def update(self, meas: Measurement, contact: bool) -> np.ndarray:
         """One step; returns the wind estimate ``w_W`` (3,) m/s. ``contact``: flagged last step."""
-        R = quat_to_rotmat(meas.q_WB)
         method = self.params.method
         if method == "mlp":
+            R = quat_to_rotmat(meas.q_WB)
             if meas.power is None:
                 raise ParameterError("wind.method", "'mlp' needs motor power measurements")
             f_B, _ = rotor_wrench(meas.omega, self.vehicle)
@@ -329,14 +350,17 @@ class WindEstimator:
             return self.x.copy()
         use_p = method in ("power", "fusion") and meas.power is not None
         use_f = method in ("force", "fusion") and not contact
-        Pm = meas.power if meas.power is not None else np.zeros(self.vehicle.n_rotors)
-        f_rot, _ = rotor_wrench(meas.omega, self.vehicle)
-        fm = self.vehicle.mass * meas.acc_B - f_rot
-        out = np.zeros(10)
+        Pm = self._zeros_n if meas.power is None else np.asarray(meas.power, float)
+        w = np.asarray(meas.omega, float)
+        R, fm, sig_p, out = self._R, self._fm, self._sigp, self._out
+        sp = self._sensors
+        _prep(np.asarray(meas.q_WB, float), w, np.asarray(meas.acc_B, float), self.vehicle.mass,
+              self.vehicle.k_f, Pm, sp.power_noise_rel, sp.power_noise_abs, self.params.power_model_W,
+              R, fm, sig_p)
         mo = self.model
         q = self.params.q_wind * (self.params.q_contact_factor if contact else 1.0)
-        _ekf_step(self.x, self.P, q, self.dt, np.ascontiguousarray(R), meas.v_W,
-                  np.asarray(meas.omega, float), np.asarray(Pm, float), use_p, fm, use_f, self._sig_p(Pm),
+        _ekf_step(self.x, self.P, q, self.dt, R, np.asarray(meas.v_W, float),
+                  w, Pm, use_p, fm, use_f, sig_p,
                   self.sig_f, self.params.model_rel_force, self.gate if method == "fusion" else np.inf,
                   mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
                   mo.eta, mo.p_idle, INFLOW_NEWTON, out)
