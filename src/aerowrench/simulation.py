@@ -251,6 +251,15 @@ def simulate(
     f_hat = np.zeros(3)
     m_hat = np.zeros(3)
     contact_prev = False
+    if west is not None:
+        wp = west.params
+        thr_chi2 = detectors[1].threshold
+        # a remainder of min_contact_force alone on one axis reaches the threshold
+        floors = np.repeat([wp.min_contact_force**2, wp.min_contact_torque**2], 3)
+        var0 = detectors[1]._diag + floors / thr_chi2
+        rel2 = wp.model_rel_force**2
+        i_wind, i_det = idx["est_wind_W_x"], idx["det_seed_stat"]
+        assert cols[i_wind + 14] == "est_m_contact_B_z" and cols[i_det + 14] == "det_contact_flag"
     report_every = max(1, K // 100)
     wall0 = time.perf_counter()
     for k in range(K):
@@ -309,32 +318,23 @@ def simulate(
                 stat, thr, flag = d.update(f_hat, m_hat, m_cmd)
                 put(f"det_{d.name}_stat", k, [stat, thr, flag])
         else:
-            put("est_wind_W_x", k, w_hat)
-            put("est_f_aero_W_x", k, west.f_aero_W)
-            put("est_m_aero_B_x", k, west.m_aero_B)
-            put("est_f_contact_W_x", k, f_c)
-            put("est_m_contact_B_x", k, m_c)
+            fa, ma = west.f_aero_W, west.m_aero_B
+            L[k, i_wind:i_wind + 15] = np.concatenate((w_hat, fa, ma, f_c, m_c))
+            armed = t >= wp.arm_time
             # seed eq. 23-26 with the aerodynamic torque model: residual m_aero - m̂_ext = -m̂_contact
-            s_stat = float(np.linalg.norm(m_c))
-            put("det_seed_stat", k, [s_stat, cfg.seed_threshold,
-                                     s_stat > cfg.seed_threshold and t >= west.params.arm_time])
-            wp = west.params
-            rel = wp.model_rel_force
-            thr2 = detectors[1].threshold
-            xv = np.concatenate([(rel * west.f_aero_W) ** 2 + wp.min_contact_force**2 / thr2,
-                                 (rel * west.m_aero_B) ** 2 + wp.min_contact_torque**2 / thr2])
-            stat, thr, c_flag = detectors[1].update(f_c, m_c, extra_var=xv)
-            put("det_chi2_stat", k, [stat, thr, c_flag])
-            armed = t >= west.params.arm_time
-            c_flag = c_flag and armed
-            L[k, idx["det_chi2_flag"]] = c_flag
+            s_stat = math.sqrt(m_c[0] ** 2 + m_c[1] ** 2 + m_c[2] ** 2)
+            # remainder test: the estimator's noise plus the model's own error (diagonal form)
+            e = np.concatenate((f_c, m_c))
+            am = np.concatenate((fa, ma))
+            d2 = float(np.sum(e * e / (var0 + rel2 * am * am)))
+            c_flag = armed and d2 > thr_chi2
             n_flag = armed and west.nis_force > west.gate
-            put("det_nis_stat", k, [west.nis_force, west.gate, n_flag])
             p_flag = armed and wp.power_test and west.nis_power_avg > west.power_gate
-            put("det_power_stat", k, [west.nis_power_avg, west.power_gate, p_flag])
-            n_flag = n_flag or p_flag
-            contact_prev = bool(c_flag or n_flag)
-            put("det_contact_stat", k, [float(contact_prev), 0.5, contact_prev])
+            contact_prev = c_flag or n_flag or p_flag
+            L[k, i_det:i_det + 15] = (s_stat, cfg.seed_threshold, armed and s_stat > cfg.seed_threshold,
+                                     d2, thr_chi2, c_flag, west.nis_force, west.gate, n_flag,
+                                     west.nis_power_avg, west.power_gate, p_flag,
+                                     float(contact_prev), 0.5, contact_prev)
         if loc is not None:
             _localise(loc, put, k, tr, meas, f_hat, m_hat, bool(L[k, idx["det_chi2_flag"]]), dtc,
                       F_W[k, 0], F_B[k, 0], P_B, is_contact)
