@@ -242,7 +242,8 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, estimator: str
         if figures:
             from .plots import save_run_figures
 
-            res.files.update(save_run_figures(df, out_dir, title=f"{path.name} ({estimator})"))
+            unit = "; mass unknown: read N as N/kg" if metrics["mass_normalised"] else ""
+            res.files.update(save_run_figures(df, out_dir, title=f"{path.name} ({estimator}{unit})"))
     return res
 
 
