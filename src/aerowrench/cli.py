@@ -289,9 +289,10 @@ def build_parser() -> argparse.ArgumentParser:
 
     ap = argparse.ArgumentParser(
         prog="aerowrench",
-        description="External wrench estimation, contact detection and wrench-compensating control "
-                    "for multirotors: simulate the seed paper's experiments, run scenarios, estimate "
-                    "from real flight logs.",
+        description="External wrench estimation, wind/contact discrimination, contact detection and "
+                    "wrench-compensating control for multirotors: simulate the seed paper's experiments "
+                    "and scenarios (built-in or MuJoCo plant, physical wind), sweep them, build the "
+                    "estimator's aero model in a virtual wind tunnel, estimate from real flight logs.",
         epilog=EPILOG,
     )
     sub = ap.add_subparsers(dest="command", required=True)
