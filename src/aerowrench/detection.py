@@ -151,23 +151,16 @@ class Chi2Detector:
             raise ParameterError("Chi2Detector.covariance", "must be positive definite")
         self.covariance = cov
         self.info = np.linalg.inv(cov)
-        self._diag = np.diag(cov).copy()
+        #: per-axis variances (N², N·m²): the diagonal form used with a model's own error in wind
+        self.variances = np.diag(cov).copy()
 
     def reset(self):
         pass
 
-    def update(self, f_hat_W, m_hat_B, m_B_cmd=None, model=None, extra_var=None):
-        """Returns ``(d², threshold, flag)``.
-
-        ``model``: an expected ``(f_W, m_B)`` subtracted first. ``extra_var`` (6,): variances
-        (N², N·m²) added to the diagonal -- a model's own error, e.g. a fraction of the predicted
-        aerodynamic wrench; the test is then the diagonal (per-axis) form.
-        """
+    def update(self, f_hat_W, m_hat_B, m_B_cmd=None, model=None):
+        """Returns ``(d², threshold, flag)``; ``model`` is an expected ``(f_W, m_B)`` or None."""
         e = np.concatenate([np.asarray(f_hat_W), np.asarray(m_hat_B)])
         if model is not None:
             e = e - np.concatenate(model)
-        if extra_var is None:
-            d2 = float(e @ self.info @ e)
-        else:
-            d2 = float(np.sum(e * e / (self._diag + extra_var)))
+        d2 = float(e @ self.info @ e)
         return d2, self.threshold, d2 > self.threshold

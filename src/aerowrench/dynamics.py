@@ -207,6 +207,23 @@ def _motor(om0, cmd, s, tau_up, tau_dn, out):
 
 
 @nb.njit(cache=True)
+def _rk4_finish(xb, ob, om1, k1, k2, k3, k4, dt, traj_x, traj_om, b, s):
+    """Combine the RK4 stages, renormalise the quaternion, take the step's rotor speeds, record."""
+    for i in range(13):
+        xb[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+    nq = math.sqrt(xb[6] ** 2 + xb[7] ** 2 + xb[8] ** 2 + xb[9] ** 2)
+    for i in range(6, 10):
+        xb[i] /= nq
+    for i in range(ob.shape[0]):
+        ob[i] = om1[i]
+    if traj_x.shape[1] > 0:
+        for i in range(13):
+            traj_x[b, s, i] = xb[i]
+        for i in range(ob.shape[0]):
+            traj_om[b, s, i] = ob[i]
+
+
+@nb.njit(cache=True)
 def _integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, tau_dn,
                Fw, Fb, Pb, Mb, traj_x, traj_om):
     N = x.shape[0]
@@ -235,18 +252,7 @@ def _integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, tau
             for i in range(13):
                 xt[i] = xb[i] + dt * k3[i]
             _deriv(xt, om1, mass, g, J, Jinv, kf, km, rpos, spin, Fw[b, s], Fb[b, s], Pb, Mb[b, s], k4)
-            for i in range(13):
-                xb[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-            nq = math.sqrt(xb[6] ** 2 + xb[7] ** 2 + xb[8] ** 2 + xb[9] ** 2)
-            for i in range(6, 10):
-                xb[i] /= nq
-            for i in range(n):
-                ob[i] = om1[i]
-            if traj_x.shape[1] > 0:
-                for i in range(13):
-                    traj_x[b, s, i] = xb[i]
-                for i in range(n):
-                    traj_om[b, s, i] = ob[i]
+            _rk4_finish(xb, ob, om1, k1, k2, k3, k4, dt, traj_x, traj_om, b, s)
 
 
 # --------------------------------------------------------------------------- aerodynamics
@@ -467,18 +473,7 @@ def _integrate_aero(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up
             _deriv_aero(xt, om1, mass, g, J, Jinv, kf, km, rpos, spin, Fw[b, s], Fb[b, s], Pb, Mb[b, s],
                         ws, drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vb, max_iter, Tn, Vn,
                         fa, k4)
-            for i in range(13):
-                xb[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-            nq = math.sqrt(xb[6] ** 2 + xb[7] ** 2 + xb[8] ** 2 + xb[9] ** 2)
-            for i in range(6, 10):
-                xb[i] /= nq
-            for i in range(n):
-                ob[i] = om1[i]
-            if traj_x.shape[1] > 0:
-                for i in range(13):
-                    traj_x[b, s, i] = xb[i]
-                for i in range(n):
-                    traj_om[b, s, i] = ob[i]
+            _rk4_finish(xb, ob, om1, k1, k2, k3, k4, dt, traj_x, traj_om, b, s)
 
 
 _AERO_ARGS: dict[tuple[int, int], tuple] = {}

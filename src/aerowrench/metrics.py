@@ -19,7 +19,7 @@ import math
 import numpy as np
 import pandas as pd
 
-__all__ = ["compute_metrics", "edges", "recovery_time"]
+__all__ = ["compute_metrics", "edges", "recovery_time", "quiet_mask"]
 
 TOL_RECOVERY_M = 0.05
 #: a contact not flagged within this time of its onset counts as missed (latency inf)
@@ -35,6 +35,20 @@ def edges(flag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     f = np.asarray(flag, dtype=bool).astype(int)
     d = np.diff(np.concatenate([[0], f, [0]]))
     return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+
+
+def quiet_mask(t: np.ndarray, positive: np.ndarray, K: float, start: float = -math.inf) -> np.ndarray:
+    """Samples where a detector flag counts as a false alarm.
+
+    Not ``positive``, not within ``5/K`` after a ``positive`` stretch ends (the estimate still
+    decays: that is the release latency, not a false alarm) and not before ``start`` (s).
+    """
+    quiet = ~np.asarray(positive, dtype=bool) & (t >= start)
+    _, f = edges(positive)
+    for k in f:
+        te = t[min(k, len(t) - 1)]
+        quiet &= ~((t >= te) & (t < te + 5.0 / K))
+    return quiet
 
 
 def recovery_time(t: np.ndarray, err: np.ndarray, tol: float = TOL_RECOVERY_M) -> float:
@@ -70,7 +84,6 @@ def _wind_metrics(log, t, contact, settle) -> dict:
     w_t, w_e = _vec(log, "true_wind_W"), _vec(log, "est_wind_W")
     e = w_e - w_t
     sp_t = np.linalg.norm(w_t[:, :2], axis=1)
-    sp_e = np.linalg.norm(w_e[:, :2], axis=1)
     late = t >= t[0] + settle
     out = {"wind_rmse_m_s": _rmse(e[late]),
            "wind_speed_rmse_m_s": float(np.sqrt(np.mean((np.linalg.norm(w_e, axis=1)
@@ -79,7 +92,6 @@ def _wind_metrics(log, t, contact, settle) -> dict:
                                                    - np.arctan2(w_t[:, 1], w_t[:, 0]))))))
     sel = late & (sp_t > 2.0)
     out["wind_direction_err_deg"] = float(np.sqrt(np.mean(ang[sel] ** 2))) if sel.any() else math.nan
-    del sp_e
     fc_t, fc_e = _vec(log, "true_f_contact_W"), _vec(log, "est_f_contact_W")
     ok = contact.copy()
     r, _ = edges(contact)
@@ -150,11 +162,7 @@ def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
         # with an aerodynamic model the detectors look for contact, not for any wrench
         dist, r, f = contact, cr, cf
         m.update(_wind_metrics(log, t, contact, settle))
-    # the estimate decays for a few 1/K after a release: no false alarm, the release latency
-    quiet = ~dist.copy()
-    for k in f:
-        te = t[min(k, len(t) - 1)]
-        quiet &= ~((t >= te) & (t < te + 5.0 / K))
+    quiet = quiet_mask(t, dist, K)
     undist_min = quiet.sum() * dt / 60.0
     for name in sorted({c[4:-5] for c in log.columns if c.startswith("det_") and c.endswith("_flag")}):
         flag = log[f"det_{name}_flag"].to_numpy()

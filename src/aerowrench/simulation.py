@@ -256,7 +256,7 @@ def simulate(
         thr_chi2 = detectors[1].threshold
         # a remainder of min_contact_force alone on one axis reaches the threshold
         floors = np.repeat([wp.min_contact_force**2, wp.min_contact_torque**2], 3)
-        var0 = detectors[1]._diag + floors / thr_chi2
+        var0 = detectors[1].variances + floors / thr_chi2
         rel2 = wp.model_rel_force**2
         i_wind, i_det = idx["est_wind_W_x"], idx["det_seed_stat"]
         assert cols[i_wind + 14] == "est_m_contact_B_z" and cols[i_det + 14] == "det_contact_flag"

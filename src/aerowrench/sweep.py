@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .atomic import write_json
-from .metrics import edges
+from .metrics import edges, quiet_mask
+from .wind_estimation import WindEstimatorParams
 
 __all__ = ["wilson", "run_sweep", "SweepResult", "roc_curve"]
 
@@ -48,16 +49,11 @@ def _one(args):
     w = int(round(window / dt))
     out = {"seed": seed, "metrics": {k: v for k, v in o.result.metrics.items() if not isinstance(v, list)},
            "latencies": {}, "onset_max": {}, "quiet_max": {}, "quiet_s": 0.0}
-    quiet = np.ones(len(t), bool)
+    start = -math.inf
     if "est_wind_W_x" in log.columns:
         dist = contact  # with discrimination the detectors look for contact, wind is not a positive
-        quiet &= t >= 1.5  # the wind filter's start-up, when no detector may flag (arm_time)
-    quiet &= ~dist
-    # exclude the estimator's decay after each release, as the metrics do
-    K = min(min(o.scenario.sim.k_f, o.scenario.sim.k_m), 1e9)
-    _, f = edges(dist)
-    for k in f:
-        quiet &= ~((t >= t[min(k, len(t) - 1)]) & (t < t[min(k, len(t) - 1)] + 5.0 / K))
+        start = WindEstimatorParams().arm_time  # no detector may flag while the wind filter starts
+    quiet = quiet_mask(t, dist, min(o.scenario.sim.k_f, o.scenario.sim.k_m), start)
     out["quiet_s"] = float(quiet.sum() * dt)
     qr, qf = edges(quiet)
     for name in sorted({c[4:-5] for c in log.columns if c.startswith("det_") and c.endswith("_flag")}):
