@@ -7,7 +7,7 @@ Usage::
 
 Measures, after a JIT warm-up (the numba plant kernel compiles once and is cached):
 
-- the full closed loop through :func:`aerowrench.simulation.simulate` on a seed-preset
+- the full closed loop through :func:`aerowrench.sim.harness.simulate` on a seed-preset
   hover with a 5 N push (1 kHz physics, 100 Hz control, hybrid estimator, realistic
   sensors): microseconds per physics step and per control step, and the real-time factor
   (simulated seconds per wall-clock second). The loop time is ``SimResult.info
@@ -15,7 +15,7 @@ Measures, after a JIT warm-up (the numba plant kernel compiles once and is cache
   detector (reported separately);
 - each estimator's ``update`` on one :class:`~aerowrench.sensors.Measurement` (timeit);
 - the plant alone: one control period of 10 physics steps through
-  :class:`~aerowrench.dynamics.RigidBodyPlant` (per physics step, Python call included),
+  :class:`~aerowrench.plant.dynamics.RigidBodyPlant` (per physics step, Python call included),
   and the bare kernel over many steps in one call;
 - the sensor model, the controller and the two detectors, one call each (timeit).
 
@@ -62,14 +62,14 @@ def per_call_us(fn, number: int, repeat: int = 5) -> float:
 
 
 def bench(duration: float, repeat: int) -> dict:
-    from aerowrench.control import SEED_GAINS, TrackingController
-    from aerowrench.detection import Chi2Detector, SeedDetector, calibrate_noise
-    from aerowrench.disturbances import Box, PointForce
-    from aerowrench.dynamics import RigidBodyPlant, hover_state, integrate
-    from aerowrench.estimation import ESTIMATORS, EstimatorGains, make_estimator
+    from aerowrench.contact.detection import Chi2Detector, SeedDetector, calibrate_noise
+    from aerowrench.control.tracking import SEED_GAINS, TrackingController
+    from aerowrench.control.trajectories import Hover
+    from aerowrench.estimation.wrench import ESTIMATORS, EstimatorGains, make_estimator
+    from aerowrench.plant.disturbances import Box, PointForce
+    from aerowrench.plant.dynamics import RigidBodyPlant, hover_state, integrate
     from aerowrench.sensors import REALISTIC, SensorModel
-    from aerowrench.simulation import SimConfig, simulate
-    from aerowrench.trajectories import Hover
+    from aerowrench.sim.harness import SimConfig, simulate
     from aerowrench.vehicle import SEED
 
     v = SEED

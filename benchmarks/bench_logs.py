@@ -14,7 +14,7 @@ from pathlib import Path
 
 from aerowrench.atomic import write_json
 from aerowrench.io import read_log
-from aerowrench.offline import estimate_log, resolve_vehicle, run_estimator
+from aerowrench.io.offline import estimate_log, resolve_vehicle, run_estimator
 
 SAMPLE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sample_px4_events.ulg"
 

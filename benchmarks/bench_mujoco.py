@@ -33,10 +33,10 @@ import numpy as np
 
 
 def _helix(plant_kind: str):
-    from aerowrench.mujoco_plant import MujocoPlant
-    from aerowrench.scenarios import find_scenario, load_scenario
-    from aerowrench.simulation import simulate
-    from aerowrench.trajectories import Helix
+    from aerowrench.control.trajectories import Helix
+    from aerowrench.experiments.scenarios import find_scenario, load_scenario
+    from aerowrench.plant.mujoco import MujocoPlant
+    from aerowrench.sim.harness import simulate
     from aerowrench.vehicle import SEED
 
     sc = load_scenario(find_scenario("exp4_helix_wind"))
@@ -48,7 +48,7 @@ def _helix(plant_kind: str):
 
 
 def _wall():
-    from aerowrench.runner import run_scenario
+    from aerowrench.experiments.runner import run_scenario
 
     t0 = time.perf_counter()
     o = run_scenario("mujoco_wall_contact")
@@ -57,8 +57,8 @@ def _wall():
 
 
 def _plant_step_us(kind: str, n: int = 2000) -> float:
-    from aerowrench.dynamics import RigidBodyPlant, hover_state
-    from aerowrench.mujoco_plant import MujocoPlant
+    from aerowrench.plant.dynamics import RigidBodyPlant, hover_state
+    from aerowrench.plant.mujoco import MujocoPlant
     from aerowrench.vehicle import SEED
 
     p = MujocoPlant(SEED) if kind == "mujoco" else RigidBodyPlant(SEED)
@@ -77,8 +77,8 @@ def _plant_step_us(kind: str, n: int = 2000) -> float:
 def _mj_step_us(n: int = 20000) -> float:
     import mujoco
 
-    from aerowrench.dynamics import hover_state
-    from aerowrench.mujoco_plant import MujocoPlant
+    from aerowrench.plant.dynamics import hover_state
+    from aerowrench.plant.mujoco import MujocoPlant
     from aerowrench.vehicle import SEED
 
     p = MujocoPlant(SEED)

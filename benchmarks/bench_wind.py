@@ -17,15 +17,15 @@ import time
 
 import numpy as np
 
+from aerowrench.aero.model import EstimatorAeroModel
 from aerowrench.aero.wind import ConstantWind
-from aerowrench.aeromodel import EstimatorAeroModel
 from aerowrench.atomic import write_json
-from aerowrench.scenarios import models_dir
+from aerowrench.control.trajectories import Hover
+from aerowrench.estimation.wind import WindEstimator
+from aerowrench.experiments.scenarios import models_dir
 from aerowrench.sensors import Measurement
-from aerowrench.simulation import SimConfig, simulate
-from aerowrench.trajectories import Hover
+from aerowrench.sim.harness import SimConfig, simulate
 from aerowrench.vehicle import SEED
-from aerowrench.wind_estimation import WindEstimator
 
 
 def main() -> None:

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from . import __version__
 from .errors import AerowrenchError
 
 EPILOG = "Units SI; world frame NED, body FRD, quaternions (w, x, y, z). Docs: README.md, docs/."
@@ -34,8 +35,8 @@ def cmd_list(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from .estimation import ESTIMATORS
-    from .scenarios import list_scenarios, load_scenario
+    from .estimation.wrench import ESTIMATORS
+    from .experiments.scenarios import list_scenarios, load_scenario
     from .vehicle import PRESETS
 
     con = Console()
@@ -52,7 +53,7 @@ def cmd_list(args) -> int:
 
 
 def _summary_rows(outs):
-    from .runner import fmt_num
+    from .experiments.runner import fmt_num
 
     rows = []
     for o in outs:
@@ -85,9 +86,9 @@ def _print_summary(outs, title):
 
 
 def _run_many(paths, out_root, args, title, seed_gains=False):
-    from .control import SEED_GAINS
-    from .estimation import EstimatorGains
-    from .runner import run_scenario
+    from .control.tracking import SEED_GAINS
+    from .estimation.wrench import EstimatorGains
+    from .experiments.runner import run_scenario
 
     extra = {"controller_gains": SEED_GAINS, "estimator_gains": EstimatorGains()} if seed_gains else {}
     outs = []
@@ -105,13 +106,13 @@ def _run_many(paths, out_root, args, title, seed_gains=False):
 
 
 def cmd_run(args) -> int:
-    from .scenarios import find_scenario, load_scenario
+    from .experiments.scenarios import find_scenario, load_scenario
 
     path = find_scenario(args.scenario)
     load_scenario(path)  # validate before anything is written
     out = Path(args.out) if args.out else Path("runs") / path.stem
     outs = _run_many([path], None, args, f"run {path.stem}")
-    from .runner import write_run
+    from .experiments.runner import write_run
 
     o = outs[0]
     o.files = write_run(o.scenario, o.result, o.checks, out, args.format, not args.no_figures)
@@ -120,8 +121,8 @@ def cmd_run(args) -> int:
 
 
 def cmd_reproduce(args) -> int:
-    from .report import write_reproduction
-    from .runner import paper_scenarios
+    from .experiments.report import write_reproduction
+    from .experiments.runner import paper_scenarios
 
     out = Path(args.out)
     t0 = time.perf_counter()
@@ -139,9 +140,9 @@ def cmd_sweep(args) -> int:
     from rich.console import Console
     from rich.table import Table
 
-    from .runner import fmt_num
-    from .scenarios import find_scenario, load_scenario
-    from .sweep import run_sweep
+    from .experiments.runner import fmt_num
+    from .experiments.scenarios import find_scenario, load_scenario
+    from .experiments.sweep import run_sweep
 
     path = find_scenario(args.scenario)
     load_scenario(path)
@@ -171,7 +172,7 @@ def cmd_sweep(args) -> int:
 
 def cmd_wind_table(args) -> int:
     from .atomic import write_json
-    from .wind_table import format_table, steady_wind_table, summarise
+    from .experiments.wind_table import format_table, steady_wind_table, summarise
 
     rows = steady_wind_table(args.vehicle, tuple(args.methods), tuple(args.speeds), args.directions,
                              args.duration, workers=args.workers)
@@ -184,7 +185,7 @@ def cmd_wind_table(args) -> int:
 
 
 def cmd_estimate(args) -> int:
-    from .offline import estimate_log
+    from .io.offline import estimate_log
 
     res = estimate_log(args.log, vehicle=args.vehicle, out_dir=Path(args.out), estimator=args.estimator,
                        fmt=args.format, figures=not args.no_figures)
@@ -194,7 +195,7 @@ def cmd_estimate(args) -> int:
 
 
 def cmd_identify(args) -> int:
-    from .offline import identify_log
+    from .io.offline import identify_log
 
     res = identify_log(args.log, out=Path(args.out), mass=args.mass)
     for line in res.summary_lines():
@@ -203,9 +204,9 @@ def cmd_identify(args) -> int:
 
 
 def cmd_wind_tunnel(args) -> int:
+    from .aero.windtunnel import TunnelConfig, run_tunnel, tunnel_points, write_dataset
     from .sensors import SENSOR_PRESETS
     from .vehicle import get_preset
-    from .windtunnel import TunnelConfig, run_tunnel, tunnel_points, write_dataset
 
     vehicle = get_preset(args.vehicle)
     kw = {k: tuple(v) for k, v in (("speeds", args.speeds), ("verticals", args.verticals),
@@ -227,7 +228,7 @@ def cmd_wind_tunnel(args) -> int:
 
 
 def cmd_fit_aero(args) -> int:
-    from .windtunnel import comparison_table, fit_aero, read_dataset
+    from .aero.windtunnel import comparison_table, fit_aero, read_dataset
 
     ds = read_dataset(args.dataset)
     model = fit_aero(ds, holdout=args.holdout, seed=args.seed, mlp=not args.no_mlp, hidden=args.hidden)
@@ -285,7 +286,7 @@ def _add_aero_commands(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .estimation import ESTIMATORS
+    from .estimation.wrench import ESTIMATORS
 
     ap = argparse.ArgumentParser(
         prog="aerowrench",
@@ -295,6 +296,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "estimator's aero model in a virtual wind tunnel, estimate from real flight logs.",
         epilog=EPILOG,
     )
+    ap.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
     sub = ap.add_subparsers(dest="command", required=True)
 
     def run_opts(p):

@@ -8,8 +8,8 @@ import pytest
 
 from aerowrench.errors import LogError
 from aerowrench.io import MeasurementLog, read_log, read_table, write_table
-from aerowrench.schema import columns
 from aerowrench.sensors import Measurement
+from aerowrench.sim.schema import columns
 
 
 def _synthetic(n=50, n_rot=4, seed=0, power=True):

@@ -7,7 +7,6 @@ import pandas as pd
 import pytest
 from matplotlib.figure import Figure
 
-from aerowrench import schema
 from aerowrench.plots import (
     FIGURES,
     fig_detection,
@@ -18,6 +17,7 @@ from aerowrench.plots import (
     save_run_figures,
     write_index,
 )
+from aerowrench.sim import schema
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 N_ROWS = 500
@@ -259,7 +259,7 @@ def test_write_index_empty(tmp_path):
 
 
 def test_discrimination_figure_written_for_wind_runs(tmp_path):
-    from aerowrench.runner import run_scenario
+    from aerowrench.experiments.runner import run_scenario
 
     o = run_scenario("wind_push_5ms", tmp_path / "r", figures=True, duration=4.0)
     png = tmp_path / "r" / "discrimination.png"

@@ -20,9 +20,23 @@ Modules
 :mod:`aerowrench.aero.params`
     :class:`AeroParams`, the built-in plant's aerodynamics, with one preset per
     vehicle preset and the source of every coefficient.
+:mod:`aerowrench.aero.windtunnel`
+    The virtual wind tunnel (closed-loop hold of the aerodynamic plant in swept
+    steady winds) and the fit of the estimator's model from its data set.
+:mod:`aerowrench.aero.model`
+    :class:`EstimatorAeroModel`, the estimators' aerodynamic model (lumped drag +
+    momentum theory, the seed's airspeed MLP), fitted in the wind tunnel; the
+    fitted models of the vehicle presets ship in ``aerowrench/aero/models/``.
+
+The names of ``windtunnel`` and ``model`` are loaded on first use (module
+``__getattr__``), so that the physics above stays light for the plant: the wind
+tunnel imports pandas and the controller and drives the simulation harness
+(which itself imports this package).
 """
 
 from __future__ import annotations
+
+import importlib
 
 from .drag import (
     A_D_DEFAULT,
@@ -68,6 +82,14 @@ from .wind import (
     dryden_sigmas,
 )
 
+#: public name -> submodule that defines it, loaded lazily by :func:`__getattr__`
+_LAZY = {
+    **dict.fromkeys(("MLPAirspeed", "EstimatorAeroModel", "FORMAT", "INFLOW_NEWTON"), "model"),
+    **dict.fromkeys(("TunnelConfig", "TunnelPoint", "tunnel_points", "run_tunnel", "write_dataset",
+                     "read_dataset", "fit_aero", "compare_airspeed", "comparison_table",
+                     "DATASET_META_KEY"), "windtunnel"),
+}
+
 __all__ = [
     # wind
     "WindField",
@@ -112,4 +134,17 @@ __all__ = [
     "AeroParams",
     "AERO_PRESETS",
     "aero_preset",
+    # estimator's model and wind tunnel (lazy)
+    *_LAZY,
 ]
+
+
+def __getattr__(name: str):
+    mod = _LAZY.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{mod}", __name__), name)
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -1,10 +1,10 @@
 """Aerodynamic parameters of the built-in plant (SPEC §5), with one preset per vehicle preset.
 
 Conventions (SPEC §1): SI units; body frame FRD, thrust along ``-z_B``; world
-NED. :class:`AeroParams` is what :class:`aerowrench.dynamics.RigidBodyPlant`
+NED. :class:`AeroParams` is what :class:`aerowrench.plant.dynamics.RigidBodyPlant`
 uses when given ``aero=``; it is the *plant's* truth. An estimator never sees
 it: it identifies its own, simpler model in the virtual wind tunnel
-(:mod:`aerowrench.windtunnel`).
+(:mod:`aerowrench.aero.windtunnel`).
 
 What the plant computes from these numbers, per physics step (see
 :mod:`aerowrench.aero.fast` for the equations):

@@ -5,17 +5,22 @@ body to world, thrust along -z_B.
 
 - :class:`MeasurementLog`, :func:`read_table`, :func:`write_table`
   (:mod:`aerowrench.io.tabular`): the CSV/Parquet schema of
-  :mod:`aerowrench.schema` (``t`` + ``meas_*`` columns).
+  :mod:`aerowrench.sim.schema` (``t`` + ``meas_*`` columns).
 - :func:`read_ulog`, :func:`vehicle_from_px4_params`
   (:mod:`aerowrench.io.ulog`): PX4 logs on the IMU clock.
 - :func:`identify`, :func:`write_vehicle_file`, :func:`read_vehicle_file`
   (:mod:`aerowrench.io.identify`): thrust (and drag) model from hover and
   forward-flight segments; TOML vehicle files.
 - :func:`read_log`: either reader, chosen by the file extension.
+- :func:`estimate_log`, :func:`identify_log`, :func:`run_estimator`, ...
+  (:mod:`aerowrench.io.offline`): estimation and contact detection on a recorded
+  flight, what ``aerowrench estimate`` / ``identify`` run; loaded on first use
+  (it imports the estimators and detectors, and itself uses :func:`read_log`).
 """
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 from ..errors import LogError
@@ -28,6 +33,10 @@ from .identify import (
 )
 from .tabular import MeasurementLog, log_from_frame, log_to_frame, read_table, write_table
 from .ulog import MASS_NORMALISED_TAG, read_ulog, vehicle_from_px4_params
+
+#: names of :mod:`aerowrench.io.offline`, loaded lazily by :func:`__getattr__`
+_OFFLINE_NAMES = ("OfflineResult", "estimate_log", "run_estimator", "sensor_noise_from_log", "identify_log",
+                  "resolve_vehicle")
 
 __all__ = [
     "MeasurementLog",
@@ -44,6 +53,8 @@ __all__ = [
     "write_vehicle_file",
     "read_vehicle_file",
     "read_log",
+    # offline (lazy)
+    *_OFFLINE_NAMES,
 ]
 
 
@@ -71,3 +82,13 @@ def read_log(path, vehicle=None, **kwargs) -> tuple[MeasurementLog, dict]:
                            f"has {vehicle.n_rotors}")
         return log, {}
     raise LogError(f"{p}: unknown log format {suf!r} (expected .ulg, .csv or .parquet)")
+
+
+def __getattr__(name: str):
+    if name in _OFFLINE_NAMES:
+        return getattr(importlib.import_module(".offline", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

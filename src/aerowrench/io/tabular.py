@@ -10,7 +10,7 @@ as :class:`aerowrench.sensors.Measurement` records.
 
 Table schema
 ------------
-The column names are those of :mod:`aerowrench.schema` (the ``meas_*``
+The column names are those of :mod:`aerowrench.sim.schema` (the ``meas_*``
 columns plus ``t``), so a simulated run, a ROS bag export or motion-capture
 data can be read the same way:
 
@@ -80,8 +80,8 @@ import pandas as pd
 
 from ..atomic import atomic_path
 from ..errors import LogError, ParameterError
-from ..schema import WXYZ, XYZ
 from ..sensors import Measurement
+from ..sim.schema import WXYZ, XYZ
 
 __all__ = [
     "MeasurementLog",

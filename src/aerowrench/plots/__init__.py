@@ -1,6 +1,6 @@
 """Publication-style figures of aerowrench run logs.
 
-Every ``fig_*`` function takes a run-log DataFrame (see :mod:`aerowrench.schema`)
+Every ``fig_*`` function takes a run-log DataFrame (see :mod:`aerowrench.sim.schema`)
 and returns a :class:`matplotlib.figure.Figure`; nothing is shown and pyplot's
 global state is not touched. :func:`save_figure` / :func:`save_run_figures`
 write figures atomically and :func:`write_index` writes a Markdown index of

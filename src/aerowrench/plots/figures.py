@@ -262,7 +262,7 @@ def fig_tracking(df: pd.DataFrame, title: str | None = None) -> Figure:
     Parameters
     ----------
     df : pandas.DataFrame
-        Run log (see :mod:`aerowrench.schema`). Missing optional columns are
+        Run log (see :mod:`aerowrench.sim.schema`). Missing optional columns are
         skipped: a column of panels is drawn only when its data exist and the
         error panel only when both an actual and a reference position exist.
     title : str, optional
@@ -373,7 +373,7 @@ def fig_wrench(df: pd.DataFrame, title: str | None = None) -> Figure:
     Parameters
     ----------
     df : pandas.DataFrame
-        Run log (see :mod:`aerowrench.schema`). A column of panels is drawn
+        Run log (see :mod:`aerowrench.sim.schema`). A column of panels is drawn
         when its estimated or its true columns exist.
     title : str, optional
         Figure title.
@@ -458,7 +458,7 @@ def fig_detection(df: pd.DataFrame, title: str | None = None) -> Figure:
     Parameters
     ----------
     df : pandas.DataFrame
-        Run log (see :mod:`aerowrench.schema`).
+        Run log (see :mod:`aerowrench.sim.schema`).
     title : str, optional
         Figure title.
 
@@ -529,7 +529,7 @@ def fig_path3d(df: pd.DataFrame, title: str | None = None) -> Figure:
     Parameters
     ----------
     df : pandas.DataFrame
-        Run log (see :mod:`aerowrench.schema`).
+        Run log (see :mod:`aerowrench.sim.schema`).
     title : str, optional
         Figure title.
 
@@ -669,7 +669,7 @@ def save_run_figures(
     Parameters
     ----------
     df : pandas.DataFrame
-        Run log (see :mod:`aerowrench.schema`).
+        Run log (see :mod:`aerowrench.sim.schema`).
     out_dir : str or os.PathLike
         Output directory, created when missing.
     prefix : str, default ""

@@ -9,7 +9,8 @@ __all__ = ["fig_roc"]
 
 
 def fig_roc(summary: dict) -> Figure:
-    """ROC curves from :func:`aerowrench.sweep.run_sweep`'s summary; the design threshold is marked."""
+    """ROC curves from :func:`aerowrench.experiments.sweep.run_sweep`'s summary; the design threshold
+    is marked."""
     fig = Figure(figsize=(5.5, 4.2))
     ax = fig.add_subplot(1, 1, 1)
     for name, d in summary["detectors"].items():

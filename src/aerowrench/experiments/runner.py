@@ -1,0 +1,123 @@
+"""Running scenarios end to end: simulate, check, and write log, metrics and figures."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+from ..atomic import write_frame, write_json
+from ..sim.harness import SimResult, simulate
+from .scenarios import Scenario, find_scenario, list_scenarios, load_scenario
+
+__all__ = ["RunOutput", "run_scenario", "evaluate_checks", "write_run", "paper_scenarios"]
+
+
+@dataclass
+class RunOutput:
+    scenario: Scenario
+    result: SimResult
+    checks: dict
+    out_dir: Path | None
+    files: dict
+
+
+def evaluate_checks(sc: Scenario, metrics: dict, detector: str = "chi2") -> dict:
+    """Pass/fail of the scenario's ``[checks]`` against the run's metrics."""
+    c = sc.checks
+    out = {}
+    if c.recover_by is not None:
+        out["recovered"] = bool(metrics["recovery_time_s"] <= c.recover_by)
+    if c.detect_within is not None:
+        lat = metrics.get(f"{detector}_detection_latencies_s", [])
+        out["detected_in_time"] = bool(lat) and all(x <= c.detect_within for x in lat)
+    if c.no_detection_before_onset:
+        out["no_detection_before_onset"] = not metrics[f"{detector}_detected_before_onset"]
+    if c.max_wind_rmse is not None:
+        out["wind_rmse_ok"] = bool(metrics.get("wind_rmse_m_s", math.inf) <= c.max_wind_rmse)
+    if c.max_contact_force_rmse is not None:
+        out["contact_force_rmse_ok"] = bool(metrics.get("contact_force_rmse_N", math.inf)
+                                            <= c.max_contact_force_rmse)
+    if c.max_false_alarms is not None:
+        out["false_alarms_ok"] = bool(metrics[f"{detector}_false_alarm_events"] <= c.max_false_alarms)
+    out["all_passed"] = all(out.values())
+    return out
+
+
+def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
+              fmt: str = "parquet", figures: bool = True) -> dict:
+    """Write ``log.<fmt>``, ``metrics.json`` and the figures into ``out_dir``."""
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {}
+    files["log"] = write_frame(res.log, out_dir / f"log.{fmt}")
+    if res.physics is not None:
+        files["truth_physics"] = write_frame(res.physics, out_dir / f"truth_physics.{fmt}")
+    metrics = dict(res.metrics)
+    metrics["scenario"] = sc.name
+    metrics["paper"] = sc.paper
+    metrics["seed"] = sc.sim.seed
+    metrics["checks"] = checks
+    files["metrics"] = write_json(out_dir / "metrics.json", metrics)
+    if figures:
+        from ..plots import save_run_figures
+
+        title = f"{sc.name} ({res.metrics['estimator']}, {res.metrics['vehicle']})"
+        files.update(save_run_figures(res.log, out_dir, title=title))
+        if "hull_B" in res.info and "est_contact_point_B_x" in res.log:
+            from ..plots.contact import fig_contact_location
+            from ..plots.figures import save_figure
+
+            hull = res.info["hull_B"]
+            fig = fig_contact_location(res.log, hull["vertices_B"], hull["faces"], title=title)
+            files["contact_location"] = save_figure(fig, out_dir / "contact_location.png")
+    return files
+
+
+def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | None = None,
+                 seed: int | None = None, fmt: str = "parquet", figures: bool = True,
+                 progress=None, log_physics: bool = False, plant: str | None = None,
+                 **overrides) -> RunOutput:
+    """Load, simulate and (if ``out_dir``) write one scenario.
+
+    ``plant``: ``"builtin"`` or ``"mujoco"``; default MuJoCo for scenarios with a ``[world]``,
+    built-in otherwise. MuJoCo runs of scenarios with world contacts also localise the contact.
+    """
+    sc = path_or_name if isinstance(path_or_name, Scenario) else load_scenario(find_scenario(path_or_name))
+    if seed is not None:
+        sc = sc.with_seed(seed)
+    cfg = sc.build_config(estimator=estimator, log_physics=log_physics, **overrides)
+    pl = sc.build_plant(plant, cfg.dt_physics)
+    extra = {}
+    if pl is not None:
+        extra["plant"] = pl
+        if sc.world is not None and sc.world.localise and pl.world.has_contacts:
+            extra["localiser"] = True
+    veh = sc.build_vehicle()
+    wind = sc.build_wind()
+    if wind is not None:
+        extra["wind"] = wind
+        west = sc.build_wind_estimator(veh, cfg)
+        if west is not None:
+            extra["wind_estimator"] = west
+    res = simulate(veh, sc.build_trajectory(), sc.build_disturbances(), cfg, progress=progress, **extra)
+    checks = evaluate_checks(sc, res.metrics, detector="contact" if "wind_estimator" in extra else "chi2")
+    files = write_run(sc, res, checks, out_dir, fmt, figures) if out_dir is not None else {}
+    return RunOutput(sc, res, checks, out_dir, files)
+
+
+def paper_scenarios() -> list[Path]:
+    """The seed paper's experiments (scenarios tagged ``paper``)."""
+    return [p for p in list_scenarios() if "paper" in load_scenario(p).tags]
+
+
+def fmt_num(x, nd=3) -> str:
+    if isinstance(x, bool):
+        return "yes" if x else "no"
+    if isinstance(x, int | float):
+        if isinstance(x, float) and math.isinf(x):
+            return "∞"
+        if isinstance(x, float) and math.isnan(x):
+            return "—"
+        return f"{x:.{nd}g}"
+    return str(x)

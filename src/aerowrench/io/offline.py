@@ -1,0 +1,272 @@
+"""Estimation and identification on recorded flight logs (PX4 ULog, CSV, Parquet).
+
+The same estimators and detectors as in simulation run over a
+:class:`~aerowrench.io.MeasurementLog`, sample by sample, with the time step
+taken from the log's own clock.
+
+Contact detection on a real log has no simulated noise model to calibrate
+against, so it uses the log's own sensors: the white-noise level of the
+accelerometer, gyro and rotor signals is estimated robustly from first
+differences (``σ = 1.4826·MAD(Δx)/√2``), turned into a :class:`SensorParams`,
+and :func:`~aerowrench.contact.detection.calibrate_noise` gives the estimate's
+covariance, hence the chi-square threshold for the stated false-alarm rate.
+A detection floor (default 10 % of the weight, and a torque floor) absorbs
+what sensor noise does not explain: an identified thrust model is only that
+accurate.
+
+The "landed" verdict compared with PX4's land detector is: contact detected
+*and* the external force points up and carries at least half the weight
+(``f̂_z ≤ -0.5·m·g`` in NED) -- the ground holds the vehicle.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from ..atomic import write_frame, write_json
+from ..contact.detection import Chi2Detector, calibrate_noise
+from ..errors import LogError, ParameterError
+from ..estimation.wrench import EstimatorGains, make_estimator
+from ..sensors import SensorParams
+from ..sim.metrics import edges
+from ..vehicle import PRESETS, VehicleParams, get_preset
+
+__all__ = ["OfflineResult", "estimate_log", "run_estimator", "sensor_noise_from_log", "identify_log",
+           "resolve_vehicle"]
+
+
+def resolve_vehicle(spec, info: dict) -> VehicleParams:
+    """A vehicle from a preset name, a vehicle TOML file, a VehicleParams, or the log itself."""
+    if isinstance(spec, VehicleParams):
+        return spec
+    if spec:
+        if spec in PRESETS:
+            return get_preset(spec)
+        p = Path(spec)
+        if not p.exists():
+            raise ParameterError("vehicle", f"{spec!r} is neither a preset ({', '.join(PRESETS)}) nor a file")
+        from .identify import read_vehicle_file
+
+        return read_vehicle_file(p)
+    v = info.get("vehicle")
+    if v is None:
+        raise LogError("the log does not describe its vehicle: give --vehicle PRESET or a vehicle file "
+                       "(e.g. from 'aerowrench identify')")
+    return v
+
+
+def _robust_sigma(x: np.ndarray) -> np.ndarray:
+    d = np.diff(x, axis=0)
+    return 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / math.sqrt(2.0)
+
+
+def sensor_noise_from_log(log) -> SensorParams:
+    """White-noise levels of the log's sensors, estimated from first differences (no biases)."""
+    rate = 1.0 / float(np.median(np.diff(log.t)))
+    acc = float(np.mean(_robust_sigma(log.acc_B)))
+    gyr = float(np.mean(_robust_sigma(log.gyro_B)))
+    om = float(np.mean(_robust_sigma(log.omega))) if log.omega is not None else 0.0
+    return SensorParams(accel_noise_density=acc / math.sqrt(rate), gyro_noise_density=gyr / math.sqrt(rate),
+                        omega_noise=om, name="from-log")
+
+
+def run_estimator(log, vehicle: VehicleParams, kind: str = "hybrid",
+                  gains: EstimatorGains | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Estimated ``f_ext_W`` (N, (N, 3)) and ``m_ext_B`` (N·m, (N, 3)) over a whole log.
+
+    The first sample's step is ``t[1] - t[0]``, each later one ``t[k] - t[k-1]``, as in the
+    simulation harness for a uniform clock.
+    """
+    if log.omega is None:
+        raise LogError("the log has no rotor speeds or motor commands: no estimator can run without a "
+                       "rotor model")
+    est = make_estimator(kind, vehicle, gains)
+    t = log.t
+    N = len(t)
+    F = np.empty((N, 3))
+    M = np.empty((N, 3))
+    dt0 = float(t[1] - t[0]) if N > 1 else 0.01
+    for k in range(N):
+        dt = float(t[k] - t[k - 1]) if k else dt0
+        if not dt > 0:
+            raise LogError(f"time does not increase at sample {k} (t = {t[k]})")
+        f, m = est.update(log.measurement(k), dt)
+        F[k] = f
+        M[k] = m
+    return F, M
+
+
+@dataclass
+class OfflineResult:
+    log: pd.DataFrame
+    metrics: dict
+    vehicle: VehicleParams
+    files: dict = field(default_factory=dict)
+
+    def summary_lines(self) -> list[str]:
+        m = self.metrics
+        unit = "N/kg" if m["mass_normalised"] else "N"
+        out = [f"{m['source']}: {m['samples']} samples, {m['duration_s']:.1f} s, estimator {m['estimator']}, "
+               f"vehicle {m['vehicle']} (forces in {unit})",
+               f"  steady flight: max |f_ext| = {m['steady_flight_max_force_frac_weight']:.3f} of weight, "
+               f"RMS {m['steady_flight_rms_force_frac_weight']:.3f}",
+               f"  on the ground (idle): upward force {m['ground_idle_force_frac_weight']:.3f} of the weight",
+               f"  contact flagged on {m['contact_fraction']:.1%} of samples"]
+        if m.get("px4_agreement") is not None:
+            out.append(f"  agreement with PX4 landed (outside ±0.5 s of its transitions): "
+                       f"{m['px4_agreement']:.1%}")
+            for tr in m["transitions"]:
+                out.append(f"    PX4 {tr['px4_state']} at {tr['px4_t_s']:.2f} s; aerowrench at "
+                           f"{tr['ours_t_s']:.2f} s ({tr['delay_s']:+.2f} s)")
+        out.append(f"  wrote {', '.join(str(p) for p in self.files.values())}" if self.files else "")
+        return [x for x in out if x]
+
+
+def estimate_log(path, vehicle=None, out_dir: Path | None = None, estimator: str = "hybrid",
+                 gains: EstimatorGains | None = None, fmt: str = "parquet", figures: bool = True,
+                 false_alarm_rate: float = 1.0 / 3600.0, min_force_frac: float = 0.10,
+                 min_torque_frac: float = 0.02) -> OfflineResult:
+    """Estimate the external wrench and contact over a flight log and (optionally) write the results.
+
+    Parameters
+    ----------
+    path : str or Path
+        ``.ulg``, ``.csv`` or ``.parquet`` (schema: ``t`` + ``meas_*`` columns).
+    vehicle : preset name, vehicle TOML path, VehicleParams or None (from the log)
+    out_dir : Path, optional
+        Where ``log.<fmt>``, ``metrics.json`` and figures go.
+    estimator : {"momentum", "acceleration", "hybrid"}
+    gains : EstimatorGains, optional (default seed gains K_f = 2, K_m = 6)
+    false_alarm_rate : float
+        Chi-square detector design rate (1/s).
+    min_force_frac, min_torque_frac : float
+        Detection floors as fractions of the weight (N) and of weight × largest arm (N·m).
+    """
+    from . import read_log
+
+    gains = gains or EstimatorGains()
+    path = Path(path)
+    log, info = read_log(path)
+    veh = resolve_vehicle(vehicle, info)
+    if log.omega is not None and log.omega.shape[1] != veh.n_rotors:
+        raise LogError(f"{path}: the log has {log.omega.shape[1]} rotors, vehicle {veh.name!r} has "
+                       f"{veh.n_rotors}")
+    F, M = run_estimator(log, veh, estimator, gains)
+    t = log.t
+    dt = float(np.median(np.diff(t)))
+    W = veh.mass * veh.g
+    arm = float(np.max(np.linalg.norm(veh.r_B, axis=1)))
+    noise = sensor_noise_from_log(log)
+    cov = calibrate_noise(estimator, veh, noise, gains, dt, n_runs=64)
+    det = Chi2Detector(cov, dt, false_alarm_rate, min_force_frac * W, min_torque_frac * W * arm)
+    d2 = np.einsum("ni,ij,nj->n", np.hstack([F, M]), det.info, np.hstack([F, M]))
+    contact = d2 > det.threshold
+    landed = contact & (F[:, 2] <= -0.5 * W)
+
+    df = log.to_frame() if hasattr(log, "to_frame") else pd.DataFrame({"t": t})
+    for j, c in enumerate("xyz"):
+        df[f"est_f_ext_W_{c}"] = F[:, j]
+        df[f"est_m_ext_B_{c}"] = M[:, j]
+    df["det_chi2_stat"] = d2
+    df["det_chi2_threshold"] = det.threshold
+    df["det_chi2_flag"] = contact
+    df["det_landed_flag"] = landed
+
+    fn = np.linalg.norm(F, axis=1) / W
+    metrics = {
+        "source": str(path), "samples": int(len(t)), "duration_s": float(t[-1] - t[0]),
+        "estimator": estimator, "vehicle": veh.name,
+        "mass_normalised": bool(info.get("mass_normalised", False)),
+        "sensor_noise_from_log": {"accel_std_m_s2": noise.accel_noise_density / math.sqrt(dt),
+                                  "gyro_std_rad_s": noise.gyro_noise_density / math.sqrt(dt),
+                                  "omega_std": noise.omega_noise},
+        "chi2_threshold": det.threshold, "false_alarm_rate_per_s": false_alarm_rate,
+        "min_force_N": min_force_frac * W, "contact_fraction": float(contact.mean()),
+        "landed_fraction": float(landed.mean()),
+    }
+    # steady flight: more than 1 s from any of our contact transitions, not in contact
+    r, f = edges(contact)
+    near = np.zeros(len(t), bool)
+    for k in np.concatenate([r, f]):
+        tk = t[min(k, len(t) - 1)]
+        near |= np.abs(t - tk) < 1.0
+    steady = ~contact & ~near
+    metrics["steady_flight_s"] = float(steady.sum() * dt)
+    metrics["steady_flight_max_force_frac_weight"] = float(fn[steady].max()) if steady.any() else math.nan
+    metrics["steady_flight_rms_force_frac_weight"] = (float(np.sqrt(np.mean(fn[steady] ** 2)))
+                                                      if steady.any() else math.nan)
+    om2 = (log.omega ** 2).sum(1) if log.omega is not None else np.zeros(len(t))
+    idle = om2 <= 0.05 * np.max(om2) if np.max(om2) > 0 else np.ones(len(t), bool)
+    idle &= ~near
+    metrics["ground_idle_force_frac_weight"] = float(np.median(-F[idle, 2]) / W) if idle.any() else math.nan
+    metrics["ground_idle_contact_fraction"] = float(contact[idle].mean()) if idle.any() else math.nan
+
+    series = getattr(log, "series", {}) or {}
+    if "px4_landed" in series:
+        px = np.asarray(series["px4_landed"], dtype=float)
+        valid = np.isfinite(px)
+        pxb = px > 0.5
+        pr, pf = edges(pxb)
+        excl = np.zeros(len(t), bool)
+        trans = []
+        for k in sorted(np.concatenate([pr, pf])):
+            if k == 0 or k >= len(t):
+                continue
+            excl |= np.abs(t - t[k]) <= 0.5
+            state = "landed" if pxb[k] else "airborne"
+            # our nearest transition into the same state
+            ours = [j for j in range(1, len(t)) if landed[j] == pxb[k] and landed[j - 1] != pxb[k]]
+            j = min(ours, key=lambda j: abs(t[j] - t[k])) if ours else None
+            trans.append({"px4_state": state, "px4_t_s": float(t[k]),
+                          "ours_t_s": float(t[j]) if j is not None else math.nan,
+                          "delay_s": float(t[j] - t[k]) if j is not None else math.nan})
+        use = valid & ~excl
+        metrics["px4_agreement"] = float(np.mean(landed[use] == pxb[use])) if use.any() else math.nan
+        metrics["transitions"] = trans
+        df["px4_landed"] = pxb
+    else:
+        metrics["px4_agreement"] = None
+        metrics["transitions"] = []
+
+    res = OfflineResult(df, metrics, veh)
+    if out_dir is not None:
+        out_dir = Path(out_dir)
+        out_dir.mkdir(parents=True, exist_ok=True)
+        res.files["log"] = write_frame(df, out_dir / f"estimate.{fmt}")
+        res.files["metrics"] = write_json(out_dir / "metrics.json", metrics)
+        if figures:
+            from ..plots import save_run_figures
+
+            unit = "; mass unknown: read N as N/kg" if metrics["mass_normalised"] else ""
+            res.files.update(save_run_figures(df, out_dir, title=f"{path.name} ({estimator}{unit})"))
+    return res
+
+
+@dataclass
+class IdentifyOutput:
+    result: object
+    path: Path
+
+    def summary_lines(self) -> list[str]:
+        s = self.result.summary() if hasattr(self.result, "summary") else str(self.result)
+        return [*str(s).splitlines(), f"wrote {self.path}"]
+
+
+def identify_log(path, out: Path, mass: float | None = None) -> IdentifyOutput:
+    """Identify the thrust (and drag) model of a log's vehicle and write a vehicle TOML file."""
+    from . import read_log
+    from .identify import identify, write_vehicle_file
+
+    log, info = read_log(Path(path))
+    veh = info.get("vehicle")
+    if veh is None:
+        raise LogError(f"{path}: identification needs the rotor geometry; CSV/Parquet logs need a vehicle "
+                       "file (not supported yet by 'identify')")
+    res = identify(log, veh, mass=mass)
+    p = write_vehicle_file(res.vehicle, out, identification=res)
+    return IdentifyOutput(res, Path(p))

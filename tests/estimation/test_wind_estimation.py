@@ -1,0 +1,113 @@
+"""Online wind estimation, discrimination and contact detection in wind (issue 3).
+
+The estimator's aerodynamic model is the one fitted in the virtual wind tunnel
+(aerowrench/aero/models/seed.aero.npz, from `aerowrench wind-tunnel` + `aerowrench fit-aero`), never
+the plant's.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from aerowrench.aero.model import EstimatorAeroModel
+from aerowrench.estimation.wind import WindEstimatorParams, model_eval
+from aerowrench.experiments.runner import run_scenario
+from aerowrench.experiments.scenarios import models_dir
+from aerowrench.experiments.wind_table import steady_wind_table, summarise
+
+MODEL = EstimatorAeroModel.load(models_dir() / "seed.aero.npz")
+
+
+def test_compiled_model_matches_numpy_model():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        w = rng.uniform(300, 700, 4)
+        v = rng.normal(0, 5, 3)
+        f, m, P = model_eval(MODEL, w, v)
+        f2, m2 = MODEL.wrench_B(w, v)
+        np.testing.assert_allclose(f, f2, atol=1e-12)
+        np.testing.assert_allclose(m, m2, atol=1e-12)
+        np.testing.assert_allclose(P, MODEL.power_el(w, v), rtol=1e-12)
+
+
+def test_power_does_not_observe_horizontal_direction():
+    """SPEC §6: with parallel rotors and w = 0, powers depend on |V_xy| only."""
+    w = np.full(4, 470.0)
+    for ang in np.linspace(0, 2 * np.pi, 7):
+        v = 4.0 * np.array([np.cos(ang), np.sin(ang), 0.0])
+        np.testing.assert_allclose(model_eval(MODEL, w, v)[2], model_eval(MODEL, w, [4.0, 0, 0])[2],
+                                   rtol=1e-12)
+
+
+def test_params_validated():
+    with pytest.raises(ValueError, match="method"):
+        WindEstimatorParams(method="psychic")
+    with pytest.raises(ValueError, match="q_wind"):
+        WindEstimatorParams(q_wind=-1.0)
+
+
+@pytest.fixture(scope="module")
+def push5():
+    return run_scenario("wind_push_5ms", None, figures=False)
+
+
+def test_wind_5ms_push_2N(push5):
+    """Wind 5 m/s + 2 N push for 5 s: wind moves <= 0.5 m/s, contact force RMSE <= 0.25 N, <= 0.1 s."""
+    m = push5.result.metrics
+    assert m["wind_shift_during_contact_m_s"] <= 0.5
+    assert m["contact_force_rmse_N"] <= 0.25
+    assert m["contact_detection_latency_s"] <= 0.1
+    assert m["contact_false_alarm_events"] == 0 and not m["contact_detected_before_onset"]
+    assert m["wind_rmse_m_s"] <= 0.5
+
+
+def test_calm_push_reports_no_wind():
+    """The same push with no wind: reported wind <= 0.3 m/s while pushed (a peer reports 1.6 m/s)."""
+    o = run_scenario("calm_push", None, figures=False)
+    L = o.result.log
+    during = L[L.true_contact]
+    w = np.linalg.norm(during[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy(), axis=1)
+    assert w.max() <= 0.3, f"max reported wind {w.max():.3f} m/s"
+    assert o.result.metrics["contact_detection_latency_s"] <= 0.1
+
+
+def test_push_through_com_in_wind_detected():
+    """A push through the CoM (no torque) in 5 m/s wind: detected within 0.2 s (force-side test)."""
+    o = run_scenario("wind_push_com", None, figures=False)
+    L = o.result.log
+    assert np.abs(L[L.true_contact][["true_m_contact_B_x", "true_m_contact_B_y",
+                                     "true_m_contact_B_z"]].to_numpy()).max() < 1e-12
+    assert o.result.metrics["contact_detection_latency_s"] <= 0.2
+
+
+def test_steady_wind_accuracy_fusion_and_force():
+    """Steady wind up to 10 m/s: speed RMSE <= 0.5 m/s, direction error <= 15° above 2 m/s (shortened)."""
+    rows = steady_wind_table(methods=("fusion", "force"), speeds=(0.0, 3.0, 6.0, 10.0), directions=4,
+                             duration=6.0)
+    for s in summarise(rows):
+        assert s["speed_rmse_m_s"] <= 0.5, s
+        assert s["direction_max_deg"] <= 15.0, s
+        assert s["false_alarm_cases"] == 0, s
+
+
+def test_turbulence_no_false_alarm_and_wind_tracked():
+    """Contact-free moderate Dryden turbulence (5 m/s mean), 60 s: no false contact, wind RMSE <= 0.5."""
+    o = run_scenario("dryden_hover", None, figures=False)
+    m = o.result.metrics
+    assert m["contact_false_alarm_events"] == 0 and not o.result.log.det_contact_flag.any()
+    assert m["wind_rmse_m_s"] <= 0.5
+
+
+def test_small_sweep_detects_every_contact_of_1N_or_more(tmp_path):
+    from aerowrench.experiments.scenarios import find_scenario, load_scenario
+    from aerowrench.experiments.sweep import run_sweep
+
+    res = run_sweep("sweep_contact_turbulence", 6, tmp_path, workers=2)
+    sc = load_scenario(find_scenario("sweep_contact_turbulence"))
+    for r in res.runs:
+        mag = float(np.linalg.norm(sc.with_seed(r["seed"]).build_disturbances()[0].vector))
+        lat = r["latencies"]["contact"]
+        if mag >= 1.0:
+            assert lat and lat[0] <= 0.1, (r["seed"], mag, lat)
+    assert math.isfinite(res.summary["contact_free_hours"]) and res.summary["contact_free_hours"] > 0
