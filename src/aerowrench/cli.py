@@ -13,7 +13,7 @@ import time
 from pathlib import Path
 
 from . import __version__
-from .errors import AerowrenchError
+from .errors import AerowrenchError, ParameterError
 
 EPILOG = "Units SI; world frame NED, body FRD, quaternions (w, x, y, z). Docs: README.md, docs/."
 
@@ -184,11 +184,68 @@ def cmd_wind_table(args) -> int:
     return 0
 
 
+def _observer_from_args(args):
+    """The observer of ``estimate`` / ``live``: ``--observer FILE`` (or the log defaults), then the
+    command-line settings on top."""
+    from .io.offline import LOG_DEFAULTS
+    from .observer import load_observer_config
+
+    cfg = load_observer_config(args.observer) if args.observer else LOG_DEFAULTS
+    ch = {}
+    for name in ("estimator", "k_f", "k_m", "noise", "seed_threshold"):
+        v = getattr(args, name)
+        if v is not None:
+            ch[name] = v
+    if args.false_alarms_per_hour is not None:
+        ch["false_alarm_rate"] = args.false_alarms_per_hour / 3600.0
+    if args.min_force is not None:
+        ch.update(min_force=args.min_force, min_force_weight=None)
+    if args.min_torque is not None:
+        ch.update(min_torque=args.min_torque, min_torque_weight=None)
+    if args.aero_model is not None:
+        ch["wind"] = {"model": args.aero_model}
+    if args.wind_method is not None:
+        if args.aero_model is None and cfg.wind is None:
+            raise ParameterError("--wind-method", "needs --aero-model (or a [wind] section in --observer)")
+        ch.setdefault("wind", {})["method"] = args.wind_method
+    if args.hull is not None:
+        ch["localisation"] = {"hull": args.hull}
+    return cfg.updated(**ch) if ch else cfg
+
+
+def add_observer_options(p) -> None:
+    """The observer settings of ``estimate`` and ``live``."""
+    from .estimation.wrench import ESTIMATORS
+
+    g = p.add_argument_group("observer", "estimator, detectors, wind and localisation (override --observer)")
+    g.add_argument("--observer", default=None, metavar="FILE",
+                   help="observer TOML (estimator, gains, detectors, [wind], [localisation])")
+    g.add_argument("--estimator", choices=ESTIMATORS, default=None, help="default hybrid")
+    g.add_argument("--k-f", type=float, default=None, metavar="1/s", help="force gain (default 2)")
+    g.add_argument("--k-m", type=float, default=None, metavar="1/s", help="torque gain (default 6)")
+    g.add_argument("--noise", default=None,
+                   help="detector calibration noise: log (the default), realistic or perfect")
+    g.add_argument("--false-alarms-per-hour", type=float, default=None, metavar="N",
+                   help="design false-alarm rate of the detectors (default 1)")
+    g.add_argument("--min-force", type=float, default=None, metavar="N",
+                   help="chi-square force floor (default 10%% of the weight)")
+    g.add_argument("--min-torque", type=float, default=None, metavar="N·m",
+                   help="chi-square torque floor (default 2%% of weight × arm)")
+    g.add_argument("--seed-threshold", type=float, default=None, metavar="N·m",
+                   help="the seed detector's threshold (default 0.2)")
+    g.add_argument("--aero-model", default=None, metavar="FILE",
+                   help="aerodynamic model (.aero.npz from fit-aero, or a preset's shipped one): wind "
+                        "estimation and the aerodynamic/contact split")
+    g.add_argument("--wind-method", choices=("power", "force", "mlp", "fusion"), default=None)
+    g.add_argument("--hull", default=None, metavar="HULL",
+                   help="localise contacts on a hull: vehicle, vehicle+guards or a JSON file of points")
+
+
 def cmd_estimate(args) -> int:
     from .io.offline import estimate_log
 
-    res = estimate_log(args.log, vehicle=args.vehicle, out_dir=Path(args.out), estimator=args.estimator,
-                       fmt=args.format, figures=not args.no_figures)
+    res = estimate_log(args.log, vehicle=args.vehicle, out_dir=Path(args.out),
+                       observer=_observer_from_args(args), fmt=args.format, figures=not args.no_figures)
     for line in res.summary_lines():
         print(line)
     return 0
@@ -353,8 +410,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--vehicle", default=None,
                    help="preset name or vehicle TOML (from 'aerowrench identify'); default: from the log")
     p.add_argument("--out", default="runs/estimate", help="output folder")
-    p.add_argument("--estimator", choices=ESTIMATORS, default="hybrid")
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet")
+    add_observer_options(p)
     p.add_argument("--no-figures", action="store_true")
     p.set_defaults(func=cmd_estimate)
 

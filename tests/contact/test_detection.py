@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from aerowrench.observer import ObserverConfig
 from aerowrench.contact.detection import Chi2Detector, SeedDetector, calibrate_noise
 from aerowrench.control.trajectories import Hover
 from aerowrench.errors import ParameterError
@@ -91,7 +92,7 @@ def test_calibrate_noise_momentum_matches_closed_form():
 @pytest.fixture(scope="module")
 def quiet_hover():
     """120 s contact-free hover, realistic noise, pure chi-square (no detection floors)."""
-    cfg = SimConfig(duration=120.0, min_force=0.0, min_torque=0.0, seed=7)
+    cfg = SimConfig(duration=120.0, observer=ObserverConfig(min_force=0.0, min_torque=0.0), seed=7)
     return simulate(SEED, Hover(), [], cfg)
 
 

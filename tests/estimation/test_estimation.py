@@ -14,6 +14,7 @@ import math
 import numpy as np
 import pytest
 
+from aerowrench.observer import ObserverConfig
 from aerowrench.control.trajectories import Hover
 from aerowrench.errors import ParameterError
 from aerowrench.estimation.wrench import (
@@ -54,8 +55,8 @@ STEP_M = np.array([0.01, 0.0, 0.0])  # N·m, body frame
 
 
 def step_run(kind, dt_control, t0, duration):
-    cfg = SimConfig(duration=duration, dt_physics=1e-3, dt_control=dt_control, estimator=kind,
-                    sensors=PERFECT, controller_gains=NO_COMP)
+    cfg = SimConfig(duration=duration, dt_physics=1e-3, dt_control=dt_control,
+                    observer=ObserverConfig(estimator=kind), sensors=PERFECT, controller_gains=NO_COMP)
     dist = [PointForce(tuple(STEP_F), profile=Box(t0)), Torque(tuple(STEP_M), profile=Box(t0))]
     return simulate(SEED, Hover(), dist, cfg, noise_covariance=EYE6).log
 
@@ -111,7 +112,8 @@ M_CONST = 0.1 * np.array([0.6, 0.5, -0.6]) / np.linalg.norm([0.6, 0.5, -0.6])  #
 
 
 def const_run(kind, dt_physics, sensors=PERFECT, duration=3.5, t0=0.5):
-    cfg = SimConfig(duration=duration, dt_physics=dt_physics, estimator=kind, sensors=sensors)
+    cfg = SimConfig(duration=duration, dt_physics=dt_physics, observer=ObserverConfig(estimator=kind),
+                    sensors=sensors)
     dist = [PointForce(tuple(F_CONST), profile=Box(t0)), Torque(tuple(M_CONST), profile=Box(t0))]
     return simulate(SEED, Hover(), dist, cfg, noise_covariance=EYE6).log
 
@@ -249,7 +251,7 @@ def test_stateful_wrapper_equals_pure_function(kind):
 
 
 @pytest.mark.parametrize("kind", ESTIMATORS)
-def test_model_wrench_is_subtracted(kind):
+def test_known_wrench_is_subtracted(kind):
     """With the true wrench given as a known model term, the estimate is the remainder (~0).
 
     Replays the logged PERFECT measurements of the (2 N, 0.1 N·m) hover run offline;
@@ -257,7 +259,7 @@ def test_model_wrench_is_subtracted(kind):
     """
     log = const_run(kind, 1e-3, duration=3.5, t0=0.0)
     n = SEED.n_rotors
-    est = WrenchEstimator(kind, SEED, model_wrench=lambda m: (F_CONST, M_CONST))
+    est = WrenchEstimator(kind, SEED)
     t = log["t"].to_numpy()
     F = []
     M = []
@@ -269,7 +271,7 @@ def test_model_wrench_is_subtracted(kind):
                          np.array([r[f"meas_p_W_{c}"] for c in "xyz"]),
                          np.array([r[f"meas_v_W_{c}"] for c in "xyz"]),
                          np.array([r[f"meas_q_WB_{c}"] for c in "wxyz"]))
-        f, m = est.update(mm, 0.01)
+        f, m = est.update(mm, 0.01, known_wrench=(F_CONST, M_CONST))
         F.append(f)
         M.append(m)
     F, M = np.array(F), np.array(M)

@@ -8,7 +8,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aerowrench.estimation.wrench import EstimatorGains
 from aerowrench.experiments.runner import run_scenario
 from aerowrench.io.offline import estimate_log
 
@@ -53,12 +52,14 @@ def test_agrees_with_px4_land_detector(px4):
 def test_csv_round_trip_matches_online_estimates(tmp_path):
     """A simulated run written as CSV and read back gives the online estimates to 1e-9."""
     o = run_scenario("exp6_impulse_hover", tmp_path / "run", fmt="csv", figures=False)
-    off = estimate_log(tmp_path / "run" / "log.csv", vehicle="seed", estimator="hybrid",
-                       gains=EstimatorGains(5.0, 6.0), figures=False)
+    off = estimate_log(tmp_path / "run" / "log.csv", vehicle="seed",
+                       observer=o.result.info["observer_config"], figures=False)
     on = o.result.log
-    for c in ("est_f_ext_W_x", "est_f_ext_W_y", "est_f_ext_W_z", "est_m_ext_B_x", "est_m_ext_B_y",
-              "est_m_ext_B_z"):
-        np.testing.assert_allclose(off.log[c].to_numpy(), on[c].to_numpy(), rtol=0, atol=1e-9, err_msg=c)
+    for c in [c for c in on.columns if c.startswith(("est_", "det_"))]:
+        if c.endswith("_flag"):
+            assert (off.log[c].to_numpy() == on[c].to_numpy()).all(), c
+        else:
+            np.testing.assert_allclose(off.log[c].to_numpy(), on[c].to_numpy(), rtol=0, atol=1e-9, err_msg=c)
 
 
 @needs_sample

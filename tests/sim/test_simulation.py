@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from aerowrench.observer import ObserverConfig
 from aerowrench.control.tracking import SEED_GAINS, controller_step
 from aerowrench.control.trajectories import Helix, Hover
 from aerowrench.errors import ParameterError
@@ -159,7 +160,7 @@ def _measurements(log, n):
 def test_estimator_and_controller_see_only_measurements(kind):
     """Replaying the logged measurements offline reproduces the logged estimates and the
     commands exactly (1e-12): nothing else (no truth) went into them."""
-    cfg = SimConfig(duration=1.5, estimator=kind, sensors=REALISTIC, seed=9)
+    cfg = SimConfig(duration=1.5, observer=ObserverConfig(estimator=kind), sensors=REALISTIC, seed=9)
     log = simulate(SEED, Helix(), DIST, cfg, noise_covariance=EYE6).log
     est = make_estimator(kind, SEED)
     F, M, T = [], [], []
@@ -238,7 +239,7 @@ def test_metrics_of_a_perfect_run():
         (dict(dt_control=0.2), "SimConfig.dt_control"),
         (dict(duration=0.0), "SimConfig.duration"),
         (dict(duration=float("inf")), "SimConfig.duration"),
-        (dict(estimator="kalman"), "SimConfig.estimator"),
+        (dict(observer="kalman"), "SimConfig.observer"),
     ],
 )
 def test_simconfig_validation(kw, field):

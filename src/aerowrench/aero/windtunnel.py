@@ -207,6 +207,7 @@ class _Job:
 
 def _run_point(job: _Job) -> dict:
     from ..control.trajectories import Hover
+    from ..observer import ObserverConfig
     from ..plant.disturbances import Payload
     from ..plant.dynamics import RigidBodyPlant
     from ..rotations import quat_to_rotmat
@@ -215,7 +216,8 @@ def _run_point(job: _Job) -> dict:
     v, cfg, pt = job.vehicle, job.cfg, job.point
     dist = [Payload(pt.load * v.mass, (0.0, 0.0, 0.0), g=v.g)] if pt.load > 0 else []
     sim = SimConfig(duration=cfg.settle_s + cfg.record_s, dt_physics=cfg.dt_physics,
-                    dt_control=cfg.dt_control, estimator=cfg.estimator, sensors=cfg.sensors,
+                    dt_control=cfg.dt_control, observer=ObserverConfig(estimator=cfg.estimator),
+                    sensors=cfg.sensors,
                     controller_gains=cfg.gains, seed=cfg.seed + pt.index)
     wind = _RampedWind(tuple(pt.wind_W), cfg.ramp_s)
     res = simulate(v, Hover((0.0, 0.0, -cfg.altitude), cfg.yaw), dist, sim,

@@ -80,8 +80,9 @@ def calibrate_noise(
     s = sensors.sample_std(dt)
     n = vehicle.n_rotors
     T_settle = 6.0 / min(min(gains.k_f), min(gains.k_m))
-    steps = int(math.ceil((T_settle + 1.0) / dt))
-    keep = int(math.ceil(1.0 / dt))
+    # (a tolerance: a log's median step is 0.01 s only to rounding, and must give the same count)
+    steps = int(math.ceil((T_settle + 1.0) / dt - 1e-6))
+    keep = int(math.ceil(1.0 / dt - 1e-6))
     B = (n_runs,)
     om_h = np.full(B + (n,), vehicle.hover_omega)
     acc_b = rng.normal(0, sensors.accel_bias, B + (3,))

@@ -541,7 +541,8 @@ class ContactLocaliser:
         nan = np.full(3, np.nan)
         if not contact:
             self._quiet += dt
-            if self._quiet >= self.reset_after and self.filter.initialised:
+            # (to rounding: a log's steps sum to reset_after only within a few ulps)
+            if self._quiet >= self.reset_after - 1e-9 and self.filter.initialised:
                 self.filter.reset()
             return nan, nan
         self._quiet = 0.0

@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as nb
 import numpy as np
@@ -48,7 +49,7 @@ from ..rotations import quat_to_rotmat
 from ..sensors import Measurement, SensorParams
 from ..vehicle import VehicleParams, rotor_wrench
 
-__all__ = ["WIND_METHODS", "WindEstimatorParams", "WindEstimator", "model_eval"]
+__all__ = ["WIND_METHODS", "WindEstimatorParams", "WindEstimator", "WindState", "WindOutput", "model_eval"]
 
 WIND_METHODS = ("power", "force", "mlp", "fusion")
 
@@ -280,8 +281,46 @@ class WindEstimatorParams:
                 raise ParameterError(f"wind.{f}", f"must be finite and > 0, got {v!r}")
 
 
+class WindState(NamedTuple):
+    """State of the wind estimator between samples.
+
+    Attributes
+    ----------
+    x : (3,) wind estimate, world NED (m/s)
+    P : (3, 3) its covariance (m²/s²)
+    nis_power_avg : float, exponential average of the power innovations' NIS
+    started : bool, whether a sample has been seen (the MLP's low-pass starts on its first output)
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+    nis_power_avg: float
+    started: bool
+
+
+class WindOutput(NamedTuple):
+    """What one wind step gives: the wind, the model's aerodynamic wrench, and the force-side test.
+
+    Attributes
+    ----------
+    wind_W : (3,) m/s, world NED
+    f_aero_W : (3,) N, world; m_aero_B : (3,) N·m, body -- the model at the estimated airspeed
+    nis_force : float, normalised innovation squared of the force measurement (3 dof)
+    force_used : bool, whether the force measurement entered the update (not gated out)
+    """
+
+    wind_W: np.ndarray
+    f_aero_W: np.ndarray
+    m_aero_B: np.ndarray
+    nis_force: float
+    force_used: bool
+
+
 class WindEstimator:
     """Online wind estimate, aerodynamic wrench prediction and the force-side contact test.
+
+    :meth:`step` is a pure function of (state, measurement, dt, contact flag); the object holds
+    only the fixed model, noise figures and gates (and scratch buffers of the compiled kernels).
 
     Parameters
     ----------
@@ -293,7 +332,7 @@ class WindEstimator:
         Sensor noise figures (datasheet values; used for the measurement covariances).
     params : WindEstimatorParams
     dt : float
-        Control period (s).
+        Nominal sample period (s): the gates' design rate.
     """
 
     def __init__(self, model: EstimatorAeroModel, vehicle: VehicleParams, sensors: SensorParams,
@@ -313,7 +352,6 @@ class WindEstimator:
         self.gate = float(stats.chi2.isf(self.params.false_alarm_rate * dt, 3))
         # power consistency: an exponential average (τ) of the power NIS; ~2τ/dt samples' worth
         N = 2.0 * self.params.power_window / dt
-        self._ema_a = -math.expm1(-dt / self.params.power_window)
         self.power_gate = float(stats.chi2.isf(self.params.false_alarm_rate * dt, N * vehicle.n_rotors) / N)
         self.rpos = np.ascontiguousarray(model.rotor_positions, float)
         self._sensors = sensors
@@ -322,20 +360,25 @@ class WindEstimator:
         self._zeros_n = np.zeros(n)
         self.reset()
 
-    def reset(self):
-        self.f_aero_W = np.zeros(3)
-        self.m_aero_B = np.zeros(3)
-        self.x = np.zeros(3)
-        self.P = np.eye(3) * self.params.sigma_p0**2
-        self.nis_force = 0.0
-        self.nis_power_avg = float(self.vehicle.n_rotors)
-        self.force_used = False
-        self._mlp_state = None
+    def initial_state(self) -> WindState:
+        """Calm air, with the prior uncertainty ``sigma_p0`` per axis."""
+        P0 = np.eye(3) * self.params.sigma_p0**2
+        return WindState(np.zeros(3), P0, float(self.vehicle.n_rotors), False)
 
-    def update(self, meas: Measurement, contact: bool) -> np.ndarray:
-        """One step; returns the wind estimate ``w_W`` (3,) m/s. ``contact``: flagged last step."""
-        method = self.params.method
-        if method == "mlp":
+    def step(self, state: WindState, meas: Measurement, dt: float,
+             contact: bool) -> tuple[WindState, WindOutput]:
+        """One sample: returns the new state and its :class:`WindOutput`.
+
+        Parameters
+        ----------
+        state : WindState
+        meas : Measurement
+        dt : float, s since the previous sample
+        contact : bool, a contact was flagged on the previous sample (the force is then not used
+            and the wind is held nearly steady)
+        """
+        p = self.params
+        if p.method == "mlp":
             R = quat_to_rotmat(meas.q_WB)
             if meas.power is None:
                 raise ParameterError("wind.method", "'mlp' needs motor power measurements")
@@ -343,47 +386,73 @@ class WindEstimator:
             fW = R @ (self.vehicle.mass * meas.acc_B - f_B)
             v_B = self.model.airspeed_mlp(meas.omega, meas.power, meas.q_WB, fW)
             w = meas.v_W - R @ v_B
-            a = -math.expm1(-self.dt / self.params.mlp_tau)
-            self.x = w if self._mlp_state is None else self.x + a * (w - self.x)
-            self._mlp_state = True
-            self.f_aero_W, self.m_aero_B = self.aero_wrench(meas)
-            return self.x.copy()
-        use_p = method in ("power", "fusion") and meas.power is not None
-        use_f = method in ("force", "fusion") and not contact
+            a = -math.expm1(-dt / p.mlp_tau)
+            x = w if not state.started else state.x + a * (w - state.x)
+            new = WindState(x, state.P, state.nis_power_avg, True)
+            f_a, m_a = self._model_wrench(meas, x)
+            return new, WindOutput(x.copy(), f_a, m_a, 0.0, False)
+        use_p = p.method in ("power", "fusion") and meas.power is not None
+        use_f = p.method in ("force", "fusion") and not contact
         Pm = self._zeros_n if meas.power is None else np.asarray(meas.power, float)
         w = np.asarray(meas.omega, float)
         R, fm, sig_p, out = self._R, self._fm, self._sigp, self._out
         sp = self._sensors
         _prep(np.asarray(meas.q_WB, float), w, np.asarray(meas.acc_B, float), self.vehicle.mass,
-              self.vehicle.k_f, Pm, sp.power_noise_rel, sp.power_noise_abs, self.params.power_model_W,
-              R, fm, sig_p)
+              self.vehicle.k_f, Pm, sp.power_noise_rel, sp.power_noise_abs, p.power_model_W, R, fm, sig_p)
         mo = self.model
-        q = self.params.q_wind * (self.params.q_contact_factor if contact else 1.0)
-        _ekf_step(self.x, self.P, q, self.dt, R, np.asarray(meas.v_W, float),
-                  w, Pm, use_p, fm, use_f, sig_p,
-                  self.sig_f, self.params.model_rel_force, self.gate if method == "fusion" else np.inf,
+        q = p.q_wind * (p.q_contact_factor if contact else 1.0)
+        x, P = state.x.copy(), state.P.copy()  # the kernel updates in place
+        _ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, use_f, sig_p,
+                  self.sig_f, p.model_rel_force, self.gate if p.method == "fusion" else np.inf,
                   mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
                   mo.eta, mo.p_idle, INFLOW_NEWTON, out)
-        self.nis_force = float(out[0])
-        self.force_used = bool(out[2])
+        nis_p = state.nis_power_avg
         if use_p:
-            a = self._ema_a
-            self.nis_power_avg += a * (float(out[9]) - self.nis_power_avg)
-        self.f_aero_W = out[3:6].copy()
-        self.m_aero_B = out[6:9].copy()
-        return self.x.copy()
+            nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)
+        return (WindState(x, P, nis_p, True),
+                WindOutput(x.copy(), out[3:6].copy(), out[6:9].copy(), float(out[0]), bool(out[2])))
+
+    # ------------------------------------------------------------ stateful wrapper
+    def reset(self) -> None:
+        """Forget every sample (the wrapper's state)."""
+        self.state = self.initial_state()
+        self.last = WindOutput(np.zeros(3), np.zeros(3), np.zeros(3), 0.0, False)
+
+    def update(self, meas: Measurement, contact: bool) -> np.ndarray:
+        """One step at the nominal ``dt``; returns the wind estimate ``w_W`` (3,) m/s."""
+        self.state, self.last = self.step(self.state, meas, self.dt, contact)
+        return self.last.wind_W.copy()
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.state.x
+
+    @property
+    def f_aero_W(self) -> np.ndarray:
+        return self.last.f_aero_W
+
+    @property
+    def m_aero_B(self) -> np.ndarray:
+        return self.last.m_aero_B
+
+    @property
+    def nis_force(self) -> float:
+        return self.last.nis_force
+
+    @property
+    def nis_power_avg(self) -> float:
+        return self.state.nis_power_avg
+
+    def _model_wrench(self, meas: Measurement, wind_W) -> tuple[np.ndarray, np.ndarray]:
+        R = quat_to_rotmat(meas.q_WB)
+        f, m, _ = model_eval(self.model, meas.omega, R.T @ (meas.v_W - wind_W))
+        return R @ f, m
 
     def airspeed_B(self, meas: Measurement) -> np.ndarray:
         """Estimated airspeed in the body frame (3,) m/s."""
         R = quat_to_rotmat(meas.q_WB)
-        return R.T @ (meas.v_W - self.x)
-
-    def model_wrench(self, meas: Measurement) -> tuple[np.ndarray, np.ndarray]:
-        """The aerodynamic wrench of the last :meth:`update` (the estimator's known term)."""
-        return self.f_aero_W, self.m_aero_B
+        return R.T @ (meas.v_W - self.state.x)
 
     def aero_wrench(self, meas: Measurement) -> tuple[np.ndarray, np.ndarray]:
         """Model aerodynamic force (world, N) and torque (body, N·m) at the estimated airspeed."""
-        R = quat_to_rotmat(meas.q_WB)
-        f, m, _ = model_eval(self.model, meas.omega, R.T @ (meas.v_W - self.x))
-        return R @ f, m
+        return self._model_wrench(meas, self.state.x)

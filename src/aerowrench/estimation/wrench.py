@@ -25,14 +25,13 @@ The input ``u_k`` differs:
 The force filter runs in the world frame, so a world-fixed push is not
 smeared by yaw motion. ``f_B`` and ``m_B`` come from the measured rotor speeds
 through the rotor model (:func:`aerowrench.vehicle.rotor_wrench`). An optional
-``model_wrench(meas) -> (f_W, m_B)`` (an aerodynamic model, say) adds to the
-known terms, so the estimate is the unmodelled remainder.
+known wrench ``(f_W, m_B)`` of the sample (an aerodynamic model's prediction, say)
+adds to the known terms, so the estimate is the unmodelled remainder.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -118,7 +117,7 @@ def initial_state(batch_shape: tuple[int, ...] = ()) -> EstimatorState:
     return EstimatorState(z, z, z, z, z, z, False)
 
 
-def _known_terms(meas: Measurement, vehicle: VehicleParams, model_wrench):
+def _known_terms(meas: Measurement, vehicle: VehicleParams, known_wrench):
     R = quat_to_rotmat(meas.q_WB)
     f_B, m_B = rotor_wrench(meas.omega, vehicle)
     w = meas.gyro_B
@@ -127,8 +126,8 @@ def _known_terms(meas: Measurement, vehicle: VehicleParams, model_wrench):
     kf[..., 2] += vehicle.mass * vehicle.g
     km = m_B - cross(w, Jw)
     fa = 0.0
-    if model_wrench is not None:
-        fa, ma = model_wrench(meas)
+    if known_wrench is not None:
+        fa, ma = known_wrench
         kf = kf + fa
         km = km + ma
     return R, f_B, m_B, Jw, kf, km, fa
@@ -141,7 +140,7 @@ def estimator_update(
     dt: float,
     vehicle: VehicleParams,
     gains: EstimatorGains,
-    model_wrench: Callable[[Measurement], tuple[np.ndarray, np.ndarray]] | None = None,
+    known_wrench: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> EstimatorState:
     """One estimator step: a pure function of (state, measurement, parameters).
 
@@ -157,8 +156,9 @@ def estimator_update(
     vehicle : VehicleParams
         The estimator's own vehicle model (mass, inertia, rotor model).
     gains : EstimatorGains
-    model_wrench : callable, optional
-        Extra known wrench (f_W (..., 3) N, m_B (..., 3) N·m) of a sample.
+    known_wrench : (f_W (..., 3) N, m_B (..., 3) N·m), optional
+        Extra known wrench of this sample (an aerodynamic model's prediction, say): it joins the
+        known terms, so the estimate is the unmodelled remainder.
 
     Returns
     -------
@@ -168,7 +168,7 @@ def estimator_update(
     if kind not in ESTIMATORS:
         raise ParameterError("estimator", f"unknown estimator {kind!r}; known: {', '.join(ESTIMATORS)}")
     a_f, a_m = gains.alphas(dt)
-    R, f_B, m_B, Jw, kf, km, f_model = _known_terms(meas, vehicle, model_wrench)
+    R, f_B, m_B, Jw, kf, km, f_model = _known_terms(meas, vehicle, known_wrench)
     m = vehicle.mass
     mv = m * meas.v_W
     f_hat, m_hat = state.f_W, state.m_B
@@ -201,17 +201,9 @@ class WrenchEstimator:
     vehicle : VehicleParams
         The estimator's vehicle model (may differ from the plant's).
     gains : EstimatorGains, optional
-    model_wrench : callable, optional
-        See :func:`estimator_update`.
     """
 
-    def __init__(
-        self,
-        kind: str,
-        vehicle: VehicleParams,
-        gains: EstimatorGains | None = None,
-        model_wrench=None,
-    ):
+    def __init__(self, kind: str, vehicle: VehicleParams, gains: EstimatorGains | None = None):
         if kind not in ESTIMATORS:
             raise ParameterError(
                 "estimator", f"unknown estimator {kind!r}; known: {', '.join(ESTIMATORS)}"
@@ -219,23 +211,21 @@ class WrenchEstimator:
         self.name = kind
         self.vehicle = vehicle
         self.gains = gains or EstimatorGains()
-        self.model_wrench = model_wrench
         self.state = initial_state()
 
     def reset(self, batch_shape: tuple[int, ...] = ()) -> None:
         """Forget every sample."""
         self.state = initial_state(batch_shape)
 
-    def update(self, meas: Measurement, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """Feed one sample; returns ``(f_hat_W, m_hat_B)`` (N, N·m)."""
+    def update(self, meas: Measurement, dt: float,
+               known_wrench: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Feed one sample (and its extra known wrench, if any); returns ``(f_hat_W, m_hat_B)`` (N, N·m)."""
         self.state = estimator_update(
-            self.name, self.state, meas, dt, self.vehicle, self.gains, self.model_wrench
+            self.name, self.state, meas, dt, self.vehicle, self.gains, known_wrench
         )
         return self.state.f_W, self.state.m_B
 
 
-def make_estimator(
-    name: str, vehicle: VehicleParams, gains: EstimatorGains | None = None, model_wrench=None
-) -> WrenchEstimator:
+def make_estimator(name: str, vehicle: VehicleParams, gains: EstimatorGains | None = None) -> WrenchEstimator:
     """An estimator by name ("momentum", "acceleration" or "hybrid")."""
-    return WrenchEstimator(name, vehicle, gains, model_wrench)
+    return WrenchEstimator(name, vehicle, gains)

@@ -86,22 +86,18 @@ def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | 
     sc = path_or_name if isinstance(path_or_name, Scenario) else load_scenario(find_scenario(path_or_name))
     if seed is not None:
         sc = sc.with_seed(seed)
-    cfg = sc.build_config(estimator=estimator, log_physics=log_physics, **overrides)
-    pl = sc.build_plant(plant, cfg.dt_physics)
+    pl = sc.build_plant(plant, overrides.get("dt_physics"))
+    localise = bool(pl is not None and sc.world is not None and sc.world.localise and pl.world.has_contacts)
+    cfg = sc.build_config(estimator=estimator, log_physics=log_physics, localise=localise, **overrides)
     extra = {}
     if pl is not None:
         extra["plant"] = pl
-        if sc.world is not None and sc.world.localise and pl.world.has_contacts:
-            extra["localiser"] = True
     veh = sc.build_vehicle()
     wind = sc.build_wind()
     if wind is not None:
         extra["wind"] = wind
-        west = sc.build_wind_estimator(veh, cfg)
-        if west is not None:
-            extra["wind_estimator"] = west
     res = simulate(veh, sc.build_trajectory(), sc.build_disturbances(), cfg, progress=progress, **extra)
-    checks = evaluate_checks(sc, res.metrics, detector="contact" if "wind_estimator" in extra else "chi2")
+    checks = evaluate_checks(sc, res.metrics, detector="contact" if cfg.observer.wind is not None else "chi2")
     files = write_run(sc, res, checks, out_dir, fmt, figures) if out_dir is not None else {}
     return RunOutput(sc, res, checks, out_dir, files)
 

@@ -22,7 +22,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 from ..control import trajectories as traj
 from ..control.tracking import ControllerGains
 from ..errors import ParameterError, ScenarioError
-from ..estimation.wrench import ESTIMATORS, EstimatorGains
+from ..estimation.wrench import ESTIMATORS
+from ..observer import ObserverConfig, _load_aero_model
 from ..plant import disturbances as dist
 from ..sensors import SENSOR_PRESETS
 from ..sim.harness import SimConfig
@@ -352,27 +353,32 @@ class Scenario(_M):
         except ValueError as e:
             raise ScenarioError(f"{self.name}: wind: {e}") from None
 
-    def build_wind_estimator(self, vehicle, config):
-        """The online wind estimator of ``[wind_estimation]``, or None."""
-        if self.wind_estimation is None:
-            return None
-        from ..aero.model import EstimatorAeroModel
-        from ..estimation.wind import WindEstimator, WindEstimatorParams
-
+    def build_observer(self, estimator: str | None = None, estimator_gains=None,
+                       localise: bool = False) -> ObserverConfig:
+        """The observer of a run: ``[sim]``'s estimator and detector settings, ``[wind_estimation]``
+        as its wind section, localisation when asked for (MuJoCo worlds with contacts)."""
+        s = self.sim
+        kw = dict(estimator=estimator or s.estimator, k_f=s.k_f, k_m=s.k_m,
+                  false_alarm_rate=s.false_alarm_rate)
+        if estimator_gains is not None:
+            kw.update(k_f=estimator_gains.k_f, k_m=estimator_gains.k_m)
         we = self.wind_estimation
-        path = Path(we.model) if we.model else models_dir() / f"{self.vehicle.preset}.aero.npz"
-        if not path.exists():
-            raise ScenarioError(f"{self.name}: wind_estimation.model: no file {path} (make one with "
-                                "'aerowrench wind-tunnel' and 'aerowrench fit-aero')")
-        model = EstimatorAeroModel.load(path)
+        if we is not None:
+            kw["wind"] = dict(model=we.model or self.vehicle.preset, method=we.method, q_wind=we.q_wind,
+                              model_rel_force=we.model_rel_force, power_test=we.power_test)
+        if localise:
+            guards = bool(self.world and self.world.guards)
+            kw["localisation"] = dict(hull="vehicle+guards" if guards else "vehicle")
         try:
-            return WindEstimator(model, vehicle, config.sensors,
-                                 WindEstimatorParams(we.method, q_wind=we.q_wind,
-                                                     model_rel_force=we.model_rel_force,
-                                                     power_test=we.power_test),
-                                 config.dt_control)
-        except ParameterError as e:
-            raise ScenarioError(f"{self.name}: wind_estimation: {e}") from None
+            oc = ObserverConfig.model_validate(kw)
+        except ValidationError as e:
+            raise ScenarioError(_fmt_error(f"{self.name}: observer", e)) from None
+        if we is not None:
+            try:
+                _load_aero_model(oc.wind.model)
+            except ParameterError as e:
+                raise ScenarioError(f"{self.name}: wind_estimation.model: {e}") from None
+        return oc
 
     def _seed(self, s: int) -> int:
         return int(np.random.SeedSequence([s, self.sim.seed]).generate_state(1)[0])
@@ -426,7 +432,9 @@ class Scenario(_M):
         return items
 
     def build_config(self, estimator: str | None = None, seed: int | None = None,
-                     **overrides) -> SimConfig:
+                     localise: bool = False, **overrides) -> SimConfig:
+        """The run's :class:`SimConfig` (``overrides``: its fields; ``estimator_gains`` replaces the
+        observer's gains)."""
         s = self.sim
         c = self.controller
         try:
@@ -434,12 +442,11 @@ class Scenario(_M):
                                  compensate_force=s.compensate, compensate_torque=s.compensate)
         except ParameterError as e:
             raise ScenarioError(f"{self.name}: controller: {e}") from None
+        obs = self.build_observer(estimator, overrides.pop("estimator_gains", None), localise)
         kw = dict(
-            duration=s.duration, dt_physics=s.dt_physics, dt_control=s.dt_control,
-            estimator=estimator or s.estimator, estimator_gains=EstimatorGains(s.k_f, s.k_m),
+            duration=s.duration, dt_physics=s.dt_physics, dt_control=s.dt_control, observer=obs,
             controller_gains=cg, sensors=SENSOR_PRESETS[s.sensors],
             seed=s.seed if seed is None else seed, initial_position=s.initial_position,
-            false_alarm_rate=s.false_alarm_rate,
         )
         kw.update(overrides)
         try:
@@ -487,8 +494,13 @@ class Scenario(_M):
         from ..plant.mujoco import MujocoPlant
 
         w = self.world
+        aero = None
+        if self.wind is not None:  # the same aerodynamics as the built-in plant's, through xfrc_applied
+            from ..aero.params import aero_preset
+
+            aero = aero_preset(self.vehicle.preset)
         return MujocoPlant(self.build_vehicle(), dt_physics or self.sim.dt_physics, self.build_world(),
-                           guards=bool(w and w.guards), integrator=w.integrator if w else "RK4")
+                           guards=bool(w and w.guards), integrator=w.integrator if w else "RK4", aero=aero)
 
     def with_seed(self, seed: int) -> Scenario:
         """The same scenario with ``[sim].seed`` replaced (every random draw changes)."""

@@ -1,4 +1,4 @@
-"""Steady-wind accuracy of the online wind estimators, per method (issue 3).
+"""Steady-wind accuracy of the online wind estimators, per method.
 
 Each case hovers the vehicle (aerodynamic plant, realistic sensors) in a constant wind of a
 given speed and direction; the estimate is averaged over the last ``average_s`` seconds and
@@ -13,12 +13,10 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from ..aero.model import EstimatorAeroModel
 from ..aero.wind import ConstantWind
 from ..control.tracking import ControllerGains
 from ..control.trajectories import Hover
-from ..estimation.wind import WindEstimator, WindEstimatorParams
-from ..estimation.wrench import EstimatorGains
+from ..observer import ObserverConfig
 from ..sim.harness import SimConfig, simulate
 from ..vehicle import get_preset
 from .scenarios import models_dir
@@ -32,12 +30,10 @@ def steady_wind_case(args) -> dict:
     """One case ``(vehicle, method, speed, direction_from, duration, average_s, seed, model_path)``."""
     vname, method, speed, dirn, duration, avg, seed, model_path = args
     veh = get_preset(vname)
-    model = EstimatorAeroModel.load(model_path)
-    cfg = SimConfig(duration=duration, controller_gains=GAINS, estimator_gains=EstimatorGains(5.0, 6.0),
-                    seed=seed)
-    west = WindEstimator(model, veh, cfg.sensors, WindEstimatorParams(method=method), cfg.dt_control)
+    obs = ObserverConfig(k_f=5.0, k_m=6.0, wind={"model": str(model_path), "method": method})
+    cfg = SimConfig(duration=duration, controller_gains=GAINS, observer=obs, seed=seed)
     wind = ConstantWind(speed, dirn)
-    r = simulate(veh, Hover((0.0, 0.0, -1.0)), [], cfg, wind=wind, wind_estimator=west)
+    r = simulate(veh, Hover((0.0, 0.0, -1.0)), [], cfg, wind=wind)
     L = r.log[r.log.t >= duration - avg]
     est = L[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy().mean(0)
     true = np.asarray(wind.velocity_W(np.zeros(1))[0])

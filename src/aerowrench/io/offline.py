@@ -1,22 +1,21 @@
 """Estimation and identification on recorded flight logs (PX4 ULog, CSV, Parquet).
 
-The same estimators and detectors as in simulation run over a
-:class:`~aerowrench.io.MeasurementLog`, sample by sample, with the time step
-taken from the log's own clock.
+The observer of simulated runs (:class:`~aerowrench.observer.Observer`: wrench estimator, wind
+estimation and discrimination with an aerodynamic model, detectors, contact localisation) runs
+over a :class:`~aerowrench.io.MeasurementLog`, sample by sample, with the time step taken from the
+log's own clock.
 
-Contact detection on a real log has no simulated noise model to calibrate
-against, so it uses the log's own sensors: the white-noise level of the
-accelerometer, gyro and rotor signals is estimated robustly from first
-differences (``σ = 1.4826·MAD(Δx)/√2``), turned into a :class:`SensorParams`,
-and :func:`~aerowrench.contact.detection.calibrate_noise` gives the estimate's
-covariance, hence the chi-square threshold for the stated false-alarm rate.
-A detection floor (default 10 % of the weight, and a torque floor) absorbs
-what sensor noise does not explain: an identified thrust model is only that
-accurate.
+Contact detection on a real log has no simulated noise model to calibrate against unless the
+observer configuration names one, so by default (``noise = "log"``) it uses the log's own sensors:
+the white-noise level of the accelerometer, gyro and rotor signals is estimated robustly from
+first differences (``σ = 1.4826·MAD(Δx)/√2``), turned into a :class:`SensorParams`, and the
+observer's calibration gives the estimate's covariance, hence the chi-square threshold for the
+stated false-alarm rate. Without a configuration, the detection floors are 10 % of the weight and
+2 % of weight × arm (:data:`LOG_DEFAULTS`): an identified thrust model is only that accurate.
 
-The "landed" verdict compared with PX4's land detector is: contact detected
-*and* the external force points up and carries at least half the weight
-(``f̂_z ≤ -0.5·m·g`` in NED) -- the ground holds the vehicle.
+The "landed" verdict compared with PX4's land detector is: contact detected *and* the external
+force points up and carries at least half the weight (``f̂_z ≤ -0.5·m·g`` in NED) -- the ground
+holds the vehicle.
 """
 
 from __future__ import annotations
@@ -29,15 +28,17 @@ import numpy as np
 import pandas as pd
 
 from ..atomic import write_frame, write_json
-from ..contact.detection import Chi2Detector, calibrate_noise
 from ..errors import LogError, ParameterError
-from ..estimation.wrench import EstimatorGains, make_estimator
+from ..observer import Observer, ObserverConfig
 from ..sensors import SensorParams
-from ..sim.metrics import edges
 from ..vehicle import PRESETS, VehicleParams, get_preset
 
-__all__ = ["OfflineResult", "estimate_log", "run_estimator", "sensor_noise_from_log", "identify_log",
-           "resolve_vehicle"]
+__all__ = ["OfflineResult", "estimate_log", "run_observer", "sensor_noise_from_log", "identify_log",
+           "resolve_vehicle", "LOG_DEFAULTS"]
+
+#: The observer configuration of ``aerowrench estimate`` without ``--observer``: noise from the
+#: log, detection floors relative to the weight.
+LOG_DEFAULTS = ObserverConfig(noise="log", min_force_weight=0.10, min_torque_weight=0.02)
 
 
 def resolve_vehicle(spec, info: dict) -> VehicleParams:
@@ -75,9 +76,18 @@ def sensor_noise_from_log(log) -> SensorParams:
                         omega_noise=om, name="from-log")
 
 
-def run_estimator(log, vehicle: VehicleParams, kind: str = "hybrid",
-                  gains: EstimatorGains | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Estimated ``f_ext_W`` (N, (N, 3)) and ``m_ext_B`` (N·m, (N, 3)) over a whole log.
+def make_observer(log, vehicle: VehicleParams, config: ObserverConfig | None = None) -> Observer:
+    """The observer of a log: ``config`` (default :data:`LOG_DEFAULTS`) on the log's clock and noise."""
+    cfg = config or LOG_DEFAULTS
+    if len(log) < 2:
+        raise LogError("the log has fewer than 2 samples")
+    dt = float(np.median(np.diff(log.t)))
+    sensors = sensor_noise_from_log(log) if cfg.sensor_params() is None else None
+    return Observer(cfg, vehicle, dt=dt, sensors=sensors)
+
+
+def run_observer(log, observer: Observer) -> pd.DataFrame:
+    """The observer over a whole log: one row of ``est_*`` / ``det_*`` columns per sample.
 
     The first sample's step is ``t[1] - t[0]``, each later one ``t[k] - t[k-1]``, as in the
     simulation harness for a uniform clock.
@@ -85,20 +95,23 @@ def run_estimator(log, vehicle: VehicleParams, kind: str = "hybrid",
     if log.omega is None:
         raise LogError("the log has no rotor speeds or motor commands: no estimator can run without a "
                        "rotor model")
-    est = make_estimator(kind, vehicle, gains)
     t = log.t
     N = len(t)
-    F = np.empty((N, 3))
-    M = np.empty((N, 3))
-    dt0 = float(t[1] - t[0]) if N > 1 else 0.01
+    cols = observer.columns
+    out = np.empty((N, len(cols)))
+    observer.reset()
+    dt0 = float(t[1] - t[0]) if N > 1 else observer.dt
     for k in range(N):
         dt = float(t[k] - t[k - 1]) if k else dt0
         if not dt > 0:
             raise LogError(f"time does not increase at sample {k} (t = {t[k]})")
-        f, m = est.update(log.measurement(k), dt)
-        F[k] = f
-        M[k] = m
-    return F, M
+        row = observer.step(log.measurement(k), dt).row()
+        out[k] = [row[c] for c in cols]
+    df = pd.DataFrame(out, columns=cols)
+    for c in cols:
+        if c.endswith("_flag"):
+            df[c] = df[c].astype(bool)
+    return df
 
 
 @dataclass
@@ -117,6 +130,12 @@ class OfflineResult:
                f"RMS {m['steady_flight_rms_force_frac_weight']:.3f}",
                f"  on the ground (idle): upward force {m['ground_idle_force_frac_weight']:.3f} of the weight",
                f"  contact flagged on {m['contact_fraction']:.1%} of samples"]
+        if m.get("wind_median_speed_m_s") is not None:
+            out.append(f"  wind: median {m['wind_median_speed_m_s']:.2f} m/s, max "
+                       f"{m['wind_max_speed_m_s']:.2f} m/s")
+        if m.get("contact_point_median_B") is not None:
+            c = m["contact_point_median_B"]
+            out.append(f"  contact point (median, body FRD): ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f}) m")
         if m.get("px4_agreement") is not None:
             out.append(f"  agreement with PX4 landed (outside ±0.5 s of its transitions): "
                        f"{m['px4_agreement']:.1%}")
@@ -127,11 +146,9 @@ class OfflineResult:
         return [x for x in out if x]
 
 
-def estimate_log(path, vehicle=None, out_dir: Path | None = None, estimator: str = "hybrid",
-                 gains: EstimatorGains | None = None, fmt: str = "parquet", figures: bool = True,
-                 false_alarm_rate: float = 1.0 / 3600.0, min_force_frac: float = 0.10,
-                 min_torque_frac: float = 0.02) -> OfflineResult:
-    """Estimate the external wrench and contact over a flight log and (optionally) write the results.
+def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: ObserverConfig | None = None,
+                 fmt: str = "parquet", figures: bool = True) -> OfflineResult:
+    """Run the observer over a flight log and (optionally) write the results.
 
     Parameters
     ----------
@@ -139,55 +156,48 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, estimator: str
         ``.ulg``, ``.csv`` or ``.parquet`` (schema: ``t`` + ``meas_*`` columns).
     vehicle : preset name, vehicle TOML path, VehicleParams or None (from the log)
     out_dir : Path, optional
-        Where ``log.<fmt>``, ``metrics.json`` and figures go.
-    estimator : {"momentum", "acceleration", "hybrid"}
-    gains : EstimatorGains, optional (default seed gains K_f = 2, K_m = 6)
-    false_alarm_rate : float
-        Chi-square detector design rate (1/s).
-    min_force_frac, min_torque_frac : float
-        Detection floors as fractions of the weight (N) and of weight × largest arm (N·m).
+        Where ``estimate.<fmt>``, ``metrics.json`` and figures go.
+    observer : ObserverConfig, optional
+        Estimator, gains, detectors, aerodynamic model, localisation; default
+        :data:`LOG_DEFAULTS`. A configuration whose ``noise`` is None calibrates on the log's noise.
     """
+    from ..sim.metrics import edges
     from . import read_log
 
-    gains = gains or EstimatorGains()
     path = Path(path)
     log, info = read_log(path)
     veh = resolve_vehicle(vehicle, info)
     if log.omega is not None and log.omega.shape[1] != veh.n_rotors:
         raise LogError(f"{path}: the log has {log.omega.shape[1]} rotors, vehicle {veh.name!r} has "
                        f"{veh.n_rotors}")
-    F, M = run_estimator(log, veh, estimator, gains)
+    obs = make_observer(log, veh, observer)
+    est = run_observer(log, obs)
+    F = est[["est_f_ext_W_x", "est_f_ext_W_y", "est_f_ext_W_z"]].to_numpy()
+    contact = est["det_contact_flag" if "det_contact_flag" in est else "det_chi2_flag"].to_numpy()
     t = log.t
-    dt = float(np.median(np.diff(t)))
+    dt = obs.dt
     W = veh.mass * veh.g
-    arm = float(np.max(np.linalg.norm(veh.r_B, axis=1)))
-    noise = sensor_noise_from_log(log)
-    cov = calibrate_noise(estimator, veh, noise, gains, dt, n_runs=64)
-    det = Chi2Detector(cov, dt, false_alarm_rate, min_force_frac * W, min_torque_frac * W * arm)
-    d2 = np.einsum("ni,ij,nj->n", np.hstack([F, M]), det.info, np.hstack([F, M]))
-    contact = d2 > det.threshold
     landed = contact & (F[:, 2] <= -0.5 * W)
 
     df = log.to_frame() if hasattr(log, "to_frame") else pd.DataFrame({"t": t})
-    for j, c in enumerate("xyz"):
-        df[f"est_f_ext_W_{c}"] = F[:, j]
-        df[f"est_m_ext_B_{c}"] = M[:, j]
-    df["det_chi2_stat"] = d2
-    df["det_chi2_threshold"] = det.threshold
-    df["det_chi2_flag"] = contact
+    # a log that already holds estimates (an exported run) gets this observer's instead
+    df = pd.concat([df.drop(columns=[c for c in est.columns if c in df.columns]).reset_index(drop=True), est],
+                   axis=1)
     df["det_landed_flag"] = landed
 
     fn = np.linalg.norm(F, axis=1) / W
+    noise = obs.sensors
     metrics = {
         "source": str(path), "samples": int(len(t)), "duration_s": float(t[-1] - t[0]),
-        "estimator": estimator, "vehicle": veh.name,
+        "estimator": obs.config.estimator, "vehicle": veh.name,
         "mass_normalised": bool(info.get("mass_normalised", False)),
-        "sensor_noise_from_log": {"accel_std_m_s2": noise.accel_noise_density / math.sqrt(dt),
-                                  "gyro_std_rad_s": noise.gyro_noise_density / math.sqrt(dt),
-                                  "omega_std": noise.omega_noise},
-        "chi2_threshold": det.threshold, "false_alarm_rate_per_s": false_alarm_rate,
-        "min_force_N": min_force_frac * W, "contact_fraction": float(contact.mean()),
-        "landed_fraction": float(landed.mean()),
+        "observer": obs.describe(),
+        "sensor_noise": None if noise is None else {
+            "name": noise.name, "accel_std_m_s2": noise.accel_noise_density / math.sqrt(dt),
+            "gyro_std_rad_s": noise.gyro_noise_density / math.sqrt(dt), "omega_std": noise.omega_noise},
+        "chi2_threshold": obs.chi2_threshold, "false_alarm_rate_per_s": obs.config.false_alarm_rate,
+        "min_force_N": obs.min_force, "min_torque_Nm": obs.min_torque,
+        "contact_fraction": float(contact.mean()), "landed_fraction": float(landed.mean()),
     }
     # steady flight: more than 1 s from any of our contact transitions, not in contact
     r, f = edges(contact)
@@ -205,6 +215,15 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, estimator: str
     idle &= ~near
     metrics["ground_idle_force_frac_weight"] = float(np.median(-F[idle, 2]) / W) if idle.any() else math.nan
     metrics["ground_idle_contact_fraction"] = float(contact[idle].mean()) if idle.any() else math.nan
+    if "est_wind_W_x" in est:
+        sp = np.linalg.norm(est[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy(), axis=1)
+        metrics["wind_median_speed_m_s"] = float(np.median(sp))
+        metrics["wind_max_speed_m_s"] = float(np.max(sp))
+    if "est_contact_point_B_x" in est:
+        c = est[["est_contact_point_B_x", "est_contact_point_B_y", "est_contact_point_B_z"]].to_numpy()
+        ok = np.all(np.isfinite(c), axis=1)
+        metrics["contact_point_samples"] = int(ok.sum())
+        metrics["contact_point_median_B"] = np.median(c[ok], axis=0).tolist() if ok.any() else None
 
     series = getattr(log, "series", {}) or {}
     if "px4_landed" in series:
@@ -243,7 +262,8 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, estimator: str
             from ..plots import save_run_figures
 
             unit = "; mass unknown: read N as N/kg" if metrics["mass_normalised"] else ""
-            res.files.update(save_run_figures(df, out_dir, title=f"{path.name} ({estimator}{unit})"))
+            title = f"{path.name} ({obs.config.estimator}{unit})"
+            res.files.update(save_run_figures(df, out_dir, title=title))
     return res
 
 

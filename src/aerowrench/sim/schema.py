@@ -18,6 +18,8 @@ body FRD, quaternion (w, x, y, z) mapping body to world).
 
 from __future__ import annotations
 
+import numpy as np
+
 XYZ = ("x", "y", "z")
 WXYZ = ("w", "x", "y", "z")
 
@@ -140,3 +142,104 @@ def markdown_table() -> str:
     lines.append("| `det_<name>_threshold` | — | detector threshold in the units of its statistic |")
     lines.append("| `det_<name>_flag` | bool | contact declared at this step |")
     return "\n".join(lines)
+
+
+def widths(n_rotors: int) -> dict[str, tuple[str, ...]]:
+    """Base name → its column names, for every schema entry (detector bases are ``det_<name>``)."""
+    return {base: tuple(expand(base, comps, n_rotors)) for base, comps, _, _ in COLUMNS}
+
+
+def flatten(values: dict, n_rotors: int = 0) -> dict:
+    """``{base: value}`` (vectors as arrays, detectors as (stat, threshold, flag)) → ``{column: value}``."""
+    out: dict = {}
+    for base, v in values.items():
+        if base.startswith("det_"):
+            s, thr, flag = v
+            out[f"{base}_stat"], out[f"{base}_threshold"] = float(s), float(thr)
+            out[f"{base}_flag"] = bool(flag)
+            continue
+        comps = _COMPS[base]
+        names = expand(base, comps, n_rotors or (len(v) if comps == "rotors" else 0))
+        if len(names) == 1 and not comps:
+            out[names[0]] = v if isinstance(v, bool | np.bool_) else float(v)
+        else:
+            a = np.asarray(v, dtype=float).reshape(-1)
+            for c, x in zip(names, a, strict=True):
+                out[c] = float(x)
+    return out
+
+
+class Recorder:
+    """A log being written one row at a time, by schema base names (no column positions in callers).
+
+    Parameters
+    ----------
+    columns : list of str
+        The log's columns (:func:`columns` + :func:`detector_columns`), in order.
+    n_rows : int
+        Rows to allocate.
+    n_rotors : int
+
+    :meth:`write` takes one row as ``{base: value}``: a schema base name (``"true_p_W"``,
+    ``"meas_omega"``, ``"cmd_thrust"``) with its vector or scalar, or ``"det_<name>"`` with
+    ``(stat, threshold, flag)``. Every column of the log must be written exactly once per row.
+    """
+
+    def __init__(self, columns: list[str], n_rows: int, n_rotors: int):
+        self.columns = list(columns)
+        self._index = {c: i for i, c in enumerate(self.columns)}
+        if len(self._index) != len(self.columns):
+            raise ValueError("duplicate log columns")
+        self.data = np.full((n_rows, len(self.columns)), np.nan)
+        self._slices: dict[str, slice] = {}
+        self._n = n_rotors
+        self._bools = [c for c in self.columns if c.endswith("_flag") or _is_bool(c)]
+
+    def _slice(self, base: str) -> slice:
+        s = self._slices.get(base)
+        if s is None:
+            if base.startswith("det_"):
+                names = [f"{base}_stat", f"{base}_threshold", f"{base}_flag"]
+            else:
+                names = expand(base, _COMPS[base], self._n)
+            i = [self._index[c] for c in names]  # KeyError: a value the log has no column for
+            if i != list(range(i[0], i[0] + len(i))):
+                raise ValueError(f"columns of {base!r} are not contiguous")
+            s = self._slices[base] = slice(i[0], i[0] + len(i))
+        return s
+
+    def write(self, k: int, row: dict) -> None:
+        """Row ``k``: every column, by base name."""
+        r = self.data[k]
+        n = 0
+        for base, v in row.items():
+            s = self._slice(base)
+            r[s] = v
+            n += s.stop - s.start
+        if n != r.shape[0]:
+            raise ValueError(f"row {k}: {n} of {r.shape[0]} columns written")
+
+    def frame(self, n_rows: int | None = None):
+        """The log as a DataFrame (flags and truth booleans as bool); refuses unwritten cells."""
+        import pandas as pd
+
+        D = self.data if n_rows is None else self.data[:n_rows]
+        loc = set(expand("true_contact_point_B", XYZ, 0)) | set(expand("est_contact_point_B", XYZ, 0)) | set(
+            expand("est_contact_point_std_B", XYZ, 0))
+        # NaN is a legal value only where the schema says so (contact points without a contact)
+        check = [i for i, c in enumerate(self.columns) if c not in loc]
+        if np.isnan(D[:, check]).all(axis=0).any():
+            missing = [self.columns[i] for i in check if np.isnan(D[:, i]).all()]
+            raise ValueError(f"log columns never written: {', '.join(missing[:8])}")
+        df = pd.DataFrame(D, columns=self.columns)
+        for c in self._bools:
+            df[c] = df[c].astype(bool)
+        return df
+
+
+def _is_bool(col: str) -> bool:
+    return _UNITS.get(col) == "bool"
+
+
+_COMPS = {base: comps for base, comps, _, _ in COLUMNS}
+_UNITS = {base: unit for base, _, unit, _ in COLUMNS}

@@ -1,0 +1,587 @@
+"""The observer: one online chain from measurements to wrench, wind, contact and contact point.
+
+Simulated runs (:func:`aerowrench.sim.simulate`), recorded flights (``aerowrench estimate``) and live
+MAVLink streams (``aerowrench live``) all feed :class:`~aerowrench.sensors.Measurement` samples to
+the same :class:`Observer`; nothing else in the package estimates, discriminates, detects or
+localises.
+
+One sample, in this order (:meth:`Observer.step`, the only place the order is written):
+
+1. **wind** (only with an aerodynamic model): the wind EKF (:mod:`aerowrench.estimation.wind`)
+   propagates and updates on the rotor powers and, unless the previous sample was flagged as a
+   contact, on the instantaneous external force; it gives the wind ``w_W`` and the model's
+   aerodynamic wrench at the estimated airspeed;
+2. **wrench**: the external-wrench estimator (:mod:`aerowrench.estimation.wrench`) with that
+   aerodynamic wrench as a known term, so its output is the *contact* remainder; the external
+   wrench is remainder + aerodynamic part (without a model, everything is remainder);
+3. **detectors** on the remainder: the seed's torque residual, the chi-square test at the stated
+   false-alarm rate and, in wind, the wind filter's force-innovation test and the averaged power
+   test; their OR (in wind) or the chi-square flag (without wind) is the fused contact flag;
+4. **localisation** (with a hull): the particle filter on the contact part of the wrench, in the
+   body frame, while the fused flag is up.
+
+Each stage is a pure function of (state, inputs, parameters) -- :func:`estimator_update`,
+:meth:`WindEstimator.step`, :func:`detect` -- except the particle filter, whose particle cloud
+the observer owns. :class:`ObserverState` holds everything carried from one sample to the next.
+
+Conventions: SI units, world NED, body FRD, quaternions (w, x, y, z) body to world.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, fields
+from pathlib import Path
+from typing import Literal, NamedTuple
+
+import numpy as np
+from pydantic import (
+    BaseModel,
+    ConfigDict,
+    Field,
+    ValidationError,
+    create_model,
+    field_validator,
+    model_validator,
+)
+
+from .errors import ParameterError, ScenarioError
+from .estimation.wind import WindEstimator, WindEstimatorParams, WindState
+from .estimation.wrench import ESTIMATORS, EstimatorGains, EstimatorState, estimator_update, initial_state
+from .rotations import quat_to_rotmat
+from .sensors import SENSOR_PRESETS, Measurement, SensorParams
+from .vehicle import VehicleParams, rotor_wrench
+
+__all__ = ["ObserverConfig", "Observer", "ObserverState", "Estimate", "DetectorOutput", "detect",
+           "load_observer_config"]
+
+
+class _M(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class _WindBase(_M):
+    @model_validator(mode="after")
+    def _check(self):
+        try:
+            self.params(1.0 / 3600.0)
+        except ParameterError as e:
+            raise ValueError(str(e)) from None
+        return self
+
+    def params(self, false_alarm_rate: float) -> WindEstimatorParams:
+        """The wind estimator's parameters (``false_alarm_rate``: the observer's, unless set here)."""
+        kw = self.model_dump(exclude={"model"})
+        if kw["false_alarm_rate"] is None:
+            kw["false_alarm_rate"] = false_alarm_rate
+        return WindEstimatorParams(**kw)
+
+
+def _wind_section():
+    """``[wind]`` of an observer file: the aerodynamic model plus :class:`WindEstimatorParams`."""
+    hints = typing.get_type_hints(WindEstimatorParams)
+    spec = {f.name: (hints[f.name], f.default) for f in fields(WindEstimatorParams)}
+    # None: the observer's own false-alarm rate
+    spec["false_alarm_rate"] = (float | None, None)
+    return create_model(
+        "WindSection", __base__=_WindBase, __doc__=(
+            "Online wind estimation and discrimination. ``model``: an aerodynamic model file from "
+            "``aerowrench fit-aero`` (``.aero.npz``) or the name of a shipped one (a vehicle preset). "
+            "The other fields are those of :class:`~aerowrench.estimation.wind.WindEstimatorParams`."),
+        __module__=__name__, model=(str, Field(..., min_length=1)), **spec)
+
+
+WindSection = _wind_section()
+
+
+class LocalisationSection(_M):
+    """Contact localisation on the vehicle's hull (particle filter, SPEC §6).
+
+    ``hull``: ``"vehicle"`` (the convex hull of the vehicle's collision shape, from its
+    parameters), ``"vehicle+guards"`` (with rotor guards), or a JSON file with ``vertices_B``
+    (or ``points``): points in the body frame (m, FRD) whose convex hull is the contact surface.
+    """
+
+    hull: str = "vehicle"
+    reset_after: float = Field(0.2, gt=0, description="s without a flag after which the filter forgets")
+    n_particles: int = Field(256, ge=16, le=100_000)
+    seed: int = Field(0, ge=0)
+
+
+def _noise_spec():
+    """Sensor noise figures of an observer file: the noise fields of :class:`SensorParams`."""
+    spec = {f.name: (float, Field(f.default, ge=0)) for f in fields(SensorParams)
+            if f.name not in ("name", "omega_rate_hz", "power_rate_hz")}
+    return create_model("NoiseSpec", __base__=_M, __module__=__name__, __doc__=(
+        "Sensor white-noise and bias figures that calibrate the detectors (the fields of "
+        ":class:`~aerowrench.sensors.SensorParams`, same units)."), **spec)
+
+
+NoiseSpec = _noise_spec()
+
+
+class ObserverConfig(_M):
+    """Everything the observer needs besides the vehicle (validated; loadable from TOML).
+
+    Parameters
+    ----------
+    estimator : {"momentum", "acceleration", "hybrid"}
+        External-wrench estimator (SPEC §4).
+    k_f, k_m : float or 3 floats
+        Estimator gains (1/s): 63 % of a force / torque step after ``1/K``.
+    dt : float or None
+        Nominal sample period (s) the thresholds are designed for; None: the source's own
+        (the control period of a simulation, the median step of a log).
+    noise : str, NoiseSpec or None
+        Sensor noise that calibrates the chi-square detector: a sensor preset name
+        (``"realistic"``, ``"perfect"``), explicit figures, ``"log"`` (estimated from a recorded
+        log's own signals), or None: the source's (a simulation's sensor model; a log's own).
+    calibration_runs : int
+        Monte-Carlo vehicles of the noise calibration.
+    false_alarm_rate : float
+        Design false-alarm rate of every detector (1/s).
+    min_force, min_torque : float
+        Floors of the chi-square detector (N, N·m): what model error can produce alone.
+    min_force_weight, min_torque_weight : float or None
+        The same floors as fractions of the weight (N) and of weight × largest arm (N·m);
+        given, they replace ``min_force`` / ``min_torque`` (a log of an unknown vehicle).
+    seed_threshold : float
+        Threshold of the seed's torque-residual detector (N·m).
+    wind : WindSection or None
+        Online wind estimation and discrimination (needs rotor power for the power terms).
+    localisation : LocalisationSection or None
+        Contact localisation on the hull.
+    """
+
+    estimator: Literal["momentum", "acceleration", "hybrid"] = "hybrid"
+    k_f: float | tuple[float, float, float] = 2.0
+    k_m: float | tuple[float, float, float] = 6.0
+    dt: float | None = Field(None, ge=1e-4, le=1.0)
+    noise: str | NoiseSpec | None = None
+    calibration_runs: int = Field(256, ge=8, le=4096)
+    false_alarm_rate: float = Field(1.0 / 3600.0, gt=0, lt=1.0)
+    min_force: float = Field(0.05, ge=0)
+    min_torque: float = Field(0.005, ge=0)
+    min_force_weight: float | None = Field(None, ge=0, le=10)
+    min_torque_weight: float | None = Field(None, ge=0, le=10)
+    seed_threshold: float = Field(0.2, gt=0)
+    wind: WindSection | None = None
+    localisation: LocalisationSection | None = None
+
+    @field_validator("k_f", "k_m", "min_force", "min_torque", "seed_threshold", "false_alarm_rate")
+    @classmethod
+    def _finite(cls, v):
+        a = np.asarray(v, dtype=float)
+        if not np.all(np.isfinite(a)):
+            raise ValueError("must be finite")
+        if a.ndim and np.any(a <= 0) or (not a.ndim and a < 0):
+            raise ValueError("must be > 0")
+        return v
+
+    @field_validator("noise")
+    @classmethod
+    def _noise_name(cls, v):
+        if isinstance(v, str) and v != "log" and v not in SENSOR_PRESETS:
+            raise ValueError(f"unknown sensor preset {v!r}; known: log, {', '.join(SENSOR_PRESETS)}")
+        return v
+
+    @model_validator(mode="after")
+    def _gains(self):
+        try:
+            _ = self.gains
+        except ParameterError as e:
+            raise ValueError(str(e)) from None
+        return self
+
+    @property
+    def gains(self) -> EstimatorGains:
+        return EstimatorGains(self.k_f, self.k_m)
+
+    def sensor_params(self) -> SensorParams | None:
+        """The calibration's sensor figures, or None where the source must give them."""
+        if self.noise is None or self.noise == "log":
+            return None
+        if isinstance(self.noise, str):
+            return SENSOR_PRESETS[self.noise]
+        return SensorParams(**self.noise.model_dump(), name="observer-file")
+
+    def to_toml(self) -> str:
+        """The configuration as an observer TOML file."""
+        from .io.identify import _toml_table
+
+        d = self.model_dump(exclude_none=True)
+        lines = ["# aerowrench observer configuration", ""]
+        lines += _toml_table(d, "")
+        return "\n".join(lines) + "\n"
+
+    @classmethod
+    def load(cls, path) -> ObserverConfig:
+        return load_observer_config(path)
+
+    def updated(self, **changes) -> ObserverConfig:
+        """A validated copy with some fields replaced (sections as dicts merge into the present ones).
+
+        Raises :class:`~aerowrench.errors.ParameterError` naming the field on a bad value.
+        """
+        d = self.model_dump()
+        for k, v in changes.items():
+            if isinstance(v, dict) and isinstance(d.get(k), dict):
+                d[k] = {**d[k], **v}
+            else:
+                d[k] = v
+        try:
+            return ObserverConfig.model_validate(d)
+        except ValidationError as e:
+            err = e.errors()[0]
+            raise ParameterError("observer." + ".".join(str(x) for x in err["loc"]), err["msg"]) from None
+
+
+def load_observer_config(path) -> ObserverConfig:
+    """An :class:`ObserverConfig` from a TOML file (keys at top level or under ``[observer]``).
+
+    Raises :class:`~aerowrench.errors.ScenarioError` naming the file and field on bad input.
+    """
+    p = Path(path)
+    try:
+        raw = p.read_bytes()
+    except OSError as e:
+        raise ScenarioError(f"{p}: cannot read observer file: {e.strerror or e}") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{p}: not a UTF-8 text file") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{p}: not valid TOML: {e}") from None
+    if set(data) == {"observer"}:
+        data = data["observer"]
+    try:
+        return ObserverConfig.model_validate(data)
+    except ValidationError as e:
+        errs = "; ".join(f"{'.'.join(str(x) for x in err['loc']) or '(file)'}: {err['msg']}"
+                         for err in e.errors())
+        raise ScenarioError(f"{p}: invalid observer configuration: {errs}") from None
+
+
+# ---------------------------------------------------------------------------------------- outputs
+class DetectorOutput(NamedTuple):
+    """One detector's verdict on one sample: statistic, threshold (its units), flag."""
+
+    name: str
+    stat: float
+    threshold: float
+    flag: bool
+
+
+@dataclass(frozen=True, slots=True)
+class Estimate:
+    """What the observer says about one sample.
+
+    Attributes
+    ----------
+    t : float, s
+    f_ext_W : (3,) external force at the CoM, world NED (N)
+    m_ext_B : (3,) external torque about the CoM, body FRD (N·m)
+    wind_W : (3,) or None, estimated wind, world NED (m/s); None without an aerodynamic model
+    f_aero_W, m_aero_B : (3,) or None, the model's aerodynamic wrench at the estimated airspeed
+    f_contact_W, m_contact_B : (3,) contact part: the external wrench less the aerodynamic one
+    detectors : tuple of DetectorOutput
+    contact : bool, the fused contact flag
+    contact_point_B, contact_point_std_B : (3,) or None, contact point on the hull and its spread
+        (m, body FRD; NaN while no contact is flagged; None without localisation)
+    """
+
+    t: float
+    f_ext_W: np.ndarray
+    m_ext_B: np.ndarray
+    wind_W: np.ndarray | None
+    f_aero_W: np.ndarray | None
+    m_aero_B: np.ndarray | None
+    f_contact_W: np.ndarray
+    m_contact_B: np.ndarray
+    detectors: tuple[DetectorOutput, ...]
+    contact: bool
+    contact_point_B: np.ndarray | None = None
+    contact_point_std_B: np.ndarray | None = None
+    valid: bool = True
+
+    def values(self) -> dict[str, object]:
+        """Schema base name → value (vectors as arrays): what a recorder writes."""
+        out: dict[str, object] = {"est_f_ext_W": self.f_ext_W, "est_m_ext_B": self.m_ext_B}
+        if self.wind_W is not None:
+            out.update(est_wind_W=self.wind_W, est_f_aero_W=self.f_aero_W, est_m_aero_B=self.m_aero_B,
+                       est_f_contact_W=self.f_contact_W, est_m_contact_B=self.m_contact_B)
+        if self.contact_point_B is not None:
+            out.update(est_contact_point_B=self.contact_point_B,
+                       est_contact_point_std_B=self.contact_point_std_B)
+        for d in self.detectors:
+            out[f"det_{d.name}"] = (d.stat, d.threshold, d.flag)
+        return out
+
+    def row(self) -> dict[str, float | bool]:
+        """Log column → scalar, in the log schema's names (``est_*``, ``det_*``)."""
+        from .sim.schema import flatten
+
+        return flatten(self.values())
+
+
+class ObserverState(NamedTuple):
+    """What the observer carries from one sample to the next.
+
+    Attributes
+    ----------
+    wrench : EstimatorState
+    wind : WindState or None
+    contact : bool, the fused flag of the previous sample (gates the wind filter's force update)
+    t0 : float or None, time of the first sample (s): the start-up (arming) clock
+    """
+
+    wrench: EstimatorState
+    wind: WindState | None
+    contact: bool
+    t0: float | None
+
+
+# ------------------------------------------------------------------------------------- detection
+@dataclass(frozen=True)
+class _DetectorModel:
+    """Fixed parameters of the detectors, built once by the observer."""
+
+    chi2_info: np.ndarray  # (6, 6) inverse covariance (no wind)
+    chi2_threshold: float
+    var0: np.ndarray  # (6,) per-axis variances + wind floors (wind)
+    rel2: float  # squared relative model error (wind)
+    seed_threshold: float
+    nis_gate: float
+    power_gate: float
+    power_test: bool
+    arm_time: float
+
+
+def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, nis_power: float,
+           armed: bool) -> tuple[tuple[DetectorOutput, ...], bool]:
+    """Every detector on one sample of the contact remainder; returns (outputs, fused flag).
+
+    Parameters
+    ----------
+    dm : the detectors' parameters
+    f_c_W, m_c_B : (3,) the remainder (N world, N·m body): the external wrench less the model's
+        aerodynamic one (the whole external wrench without a model)
+    m_B_rotor : (3,) body torque of the measured rotor speeds through the rotor model (N·m)
+    aero : ((3,), (3,)) or None, the model's aerodynamic wrench (wind mode)
+    nis_force, nis_power : wind filter's force NIS and averaged power NIS (wind mode)
+    armed : bool, past the start-up time (wind mode; without wind always armed)
+    """
+    e = np.concatenate((f_c_W, m_c_B))
+    if aero is None:
+        s_stat = float(np.linalg.norm(m_B_rotor - m_c_B))
+        d2 = float(e @ dm.chi2_info @ e)
+        c_flag = d2 > dm.chi2_threshold
+        outs = (DetectorOutput("seed", s_stat, dm.seed_threshold, s_stat > dm.seed_threshold),
+                DetectorOutput("chi2", d2, dm.chi2_threshold, c_flag))
+        return outs, c_flag
+    # seed eq. 23-26 with the aerodynamic torque model: residual m_aero - m̂_ext = -m̂_contact
+    s_stat = math.sqrt(float(m_c_B @ m_c_B))
+    am = np.concatenate(aero)
+    # remainder test: the estimator's noise plus the model's own error (diagonal form)
+    d2 = float(np.sum(e * e / (dm.var0 + dm.rel2 * am * am)))
+    c_flag = armed and d2 > dm.chi2_threshold
+    n_flag = armed and nis_force > dm.nis_gate
+    p_flag = armed and dm.power_test and nis_power > dm.power_gate
+    fused = bool(c_flag or n_flag or p_flag)
+    outs = (DetectorOutput("seed", s_stat, dm.seed_threshold, bool(armed and s_stat > dm.seed_threshold)),
+            DetectorOutput("chi2", d2, dm.chi2_threshold, bool(c_flag)),
+            DetectorOutput("nis", nis_force, dm.nis_gate, bool(n_flag)),
+            DetectorOutput("power", nis_power, dm.power_gate, bool(p_flag)),
+            DetectorOutput("contact", float(fused), 0.5, fused))
+    return outs, fused
+
+
+# -------------------------------------------------------------------------------------- observer
+def _load_hull(spec: str, vehicle: VehicleParams):
+    from .contact.localisation import Hull, vehicle_hull
+
+    if spec in ("vehicle", "vehicle+guards"):
+        return vehicle_hull(vehicle, guards=spec.endswith("guards"))
+    p = Path(spec)
+    try:
+        d = json.loads(p.read_text(encoding="utf-8"))
+        pts = np.asarray(d.get("vertices_B", d.get("points")) if isinstance(d, dict) else d, dtype=float)
+    except (OSError, ValueError, TypeError, AttributeError) as e:
+        raise ParameterError("localisation.hull", f"{spec!r}: not a readable hull JSON file ({e})") from None
+    if pts.ndim != 2 or pts.shape[1] != 3 or len(pts) < 4 or not np.all(np.isfinite(pts)):
+        raise ParameterError("localisation.hull", f"{spec!r}: needs >= 4 finite 3-D points")
+    try:
+        return Hull(pts)
+    except Exception as e:  # scipy's QhullError: flat or degenerate
+        raise ParameterError("localisation.hull", f"{spec!r}: points span no volume ({e})") from None
+
+
+def _load_aero_model(spec: str):
+    from .aero.model import EstimatorAeroModel
+
+    p = Path(spec)
+    if not p.exists() and not p.suffix:
+        from .experiments.scenarios import models_dir
+
+        p = models_dir() / f"{spec}.aero.npz"
+    if not p.exists():
+        raise ParameterError("wind.model", f"no aerodynamic model {spec!r} (a file, or a shipped model "
+                             "name; make one with 'aerowrench wind-tunnel' and 'aerowrench fit-aero')")
+    return EstimatorAeroModel.load(p)
+
+
+class Observer:
+    """The online chain on a stream of measurements (see the module docstring for the order).
+
+    Parameters
+    ----------
+    config : ObserverConfig
+    vehicle : VehicleParams
+        The observer's own model of the vehicle (mass, inertia, rotor model).
+    dt : float, optional
+        Nominal sample period (s) when ``config.dt`` is None (default 0.01).
+    sensors : SensorParams, optional
+        Noise figures for the calibration when ``config.noise`` leaves it to the source.
+    noise_covariance : (6, 6) array, optional
+        A ready estimate covariance under noise (skips the calibration).
+    aero_model : EstimatorAeroModel, optional
+        Replaces ``config.wind.model`` (which must still say which wind settings apply).
+    hull : Hull, optional
+        Replaces ``config.localisation.hull`` (e.g. a MuJoCo plant's own collision hull).
+    """
+
+    def __init__(self, config: ObserverConfig, vehicle: VehicleParams, *, dt: float | None = None,
+                 sensors: SensorParams | None = None, noise_covariance=None, aero_model=None, hull=None):
+        from .contact.detection import Chi2Detector, calibrate_noise
+
+        if config.estimator not in ESTIMATORS:  # pragma: no cover - pydantic refuses first
+            raise ParameterError("observer.estimator", f"unknown {config.estimator!r}")
+        self.config = config
+        self.vehicle = vehicle
+        self.dt = float(config.dt or dt or 0.01)
+        self.gains = config.gains
+        sens = config.sensor_params() or sensors
+        if noise_covariance is None:
+            if sens is None:
+                raise ParameterError("observer.noise", "no sensor noise figures to calibrate the detectors: "
+                                     "give a sensor preset or figures, or run on a log ('log')")
+            noise_covariance = calibrate_noise(config.estimator, vehicle, sens, self.gains, self.dt,
+                                               n_runs=config.calibration_runs)
+        self.noise_covariance = np.asarray(noise_covariance, dtype=float)
+        self.sensors = sens
+        W = vehicle.mass * vehicle.g
+        arm = float(np.max(np.linalg.norm(vehicle.r_B, axis=1)))
+        self.min_force = (config.min_force if config.min_force_weight is None
+                          else config.min_force_weight * W)
+        self.min_torque = (config.min_torque if config.min_torque_weight is None
+                           else config.min_torque_weight * W * arm)
+        chi2 = Chi2Detector(self.noise_covariance, self.dt, config.false_alarm_rate, self.min_force,
+                            self.min_torque)
+        self.chi2_threshold = chi2.threshold
+        self.wind_estimator: WindEstimator | None = None
+        var0, rel2, gate, pgate, ptest, arm_time = np.zeros(6), 0.0, math.inf, math.inf, False, 0.0
+        if config.wind is not None:
+            if sens is None:
+                raise ParameterError("observer.noise", "wind estimation needs the sensor noise figures")
+            wp = config.wind.params(config.false_alarm_rate)
+            model = aero_model if aero_model is not None else _load_aero_model(config.wind.model)
+            self.wind_estimator = WindEstimator(model, vehicle, sens, wp, self.dt)
+            # a remainder of min_contact_force alone on one axis reaches the threshold
+            floors = np.repeat([wp.min_contact_force**2, wp.min_contact_torque**2], 3)
+            var0 = chi2.variances + floors / chi2.threshold
+            rel2 = wp.model_rel_force**2
+            gate, pgate = self.wind_estimator.gate, self.wind_estimator.power_gate
+            ptest, arm_time = wp.power_test, wp.arm_time
+        self._det = _DetectorModel(chi2.info, chi2.threshold, var0, rel2, config.seed_threshold, gate, pgate,
+                                   ptest, arm_time)
+        self.localiser = None
+        if config.localisation is not None or hull is not None:
+            from .contact.localisation import ContactLocaliser
+
+            loc = config.localisation or LocalisationSection()
+            self.localiser = ContactLocaliser(hull if hull is not None else _load_hull(loc.hull, vehicle),
+                                              reset_after=loc.reset_after, n_particles=loc.n_particles,
+                                              seed=loc.seed)
+        self.reset()
+
+    # ---------------------------------------------------------------------------- description
+    @property
+    def detector_names(self) -> tuple[str, ...]:
+        return ("seed", "chi2", "nis", "power", "contact") if self.wind_estimator else ("seed", "chi2")
+
+    @property
+    def columns(self) -> list[str]:
+        """The ``est_*`` and ``det_*`` log columns :meth:`Estimate.row` gives, in schema order."""
+        from .sim import schema
+
+        cols = [c for c in schema.columns(0, prefixes=("est_",), wind=self.wind_estimator is not None,
+                                          localisation=self.localiser is not None) if c != "t"]
+        return cols + [c for d in self.detector_names for c in schema.detector_columns(d)]
+
+    @property
+    def hull(self):
+        return None if self.localiser is None else self.localiser.hull
+
+    def describe(self) -> dict:
+        """Resolved settings (JSON-ready), for metrics files."""
+        return {"estimator": self.config.estimator, "k_f": list(self.gains.k_f), "k_m": list(self.gains.k_m),
+                "dt": self.dt, "false_alarm_rate_per_s": self.config.false_alarm_rate,
+                "chi2_threshold": self.chi2_threshold, "min_force_N": self.min_force,
+                "min_torque_Nm": self.min_torque, "wind": self.wind_estimator is not None,
+                "localisation": self.localiser is not None, "detectors": list(self.detector_names)}
+
+    # ---------------------------------------------------------------------------------- state
+    def reset(self) -> None:
+        """Forget every sample."""
+        we = self.wind_estimator
+        self.state = ObserverState(initial_state(), None if we is None else we.initial_state(), False, None)
+        if self.localiser is not None:
+            self.localiser.reset()
+
+    def step(self, meas: Measurement, dt: float) -> Estimate:
+        """Feed one sample (``dt``: seconds since the previous one); returns its :class:`Estimate`."""
+        st = self.state
+        t0 = meas.t if st.t0 is None else st.t0
+        we = self.wind_estimator
+        # 1. wind and the model's aerodynamic wrench
+        aero = None
+        wind_state, nis_f, nis_p, wind_W = st.wind, 0.0, 0.0, None
+        if we is not None:
+            wind_state, wo = we.step(st.wind, meas, dt, st.contact)
+            aero, wind_W = (wo.f_aero_W, wo.m_aero_B), wo.wind_W
+            nis_f, nis_p = wo.nis_force, wind_state.nis_power_avg
+        # 2. the external wrench; with a model, the estimator's output is the contact remainder
+        wrench = estimator_update(self.config.estimator, st.wrench, meas, dt, self.vehicle, self.gains,
+                                  known_wrench=aero)
+        f_c, m_c = wrench.f_W, wrench.m_B
+        f_ext, m_ext = (f_c, m_c) if aero is None else (f_c + aero[0], m_c + aero[1])
+        # 3. detectors on the remainder
+        _, m_rotor = rotor_wrench(meas.omega, self.vehicle)
+        armed = aero is None or meas.t - t0 >= self._det.arm_time
+        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero, nis_f, nis_p, armed)
+        # 4. the contact point, from the contact part in the body frame
+        c_pt = c_std = None
+        if self.localiser is not None:
+            R = quat_to_rotmat(meas.q_WB)
+            c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
+        self.state = ObserverState(wrench, wind_state, contact, t0)
+        return Estimate(float(meas.t), f_ext, m_ext, wind_W,
+                        None if aero is None else aero[0], None if aero is None else aero[1],
+                        f_c, m_c, dets, contact, c_pt, c_std)
+
+    def run(self, measurements, dt0: float | None = None):
+        """Estimates of a sequence of measurements (``dt`` from their own times; the first uses ``dt0``
+        or the second's step)."""
+        out = []
+        t_prev = None
+        ms = list(measurements)
+        if dt0 is None:
+            dt0 = float(ms[1].t - ms[0].t) if len(ms) > 1 else self.dt
+        for m in ms:
+            dt = dt0 if t_prev is None else float(m.t - t_prev)
+            out.append(self.step(m, dt))
+            t_prev = m.t
+        return out

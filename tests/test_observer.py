@@ -1,0 +1,157 @@
+"""The observer: one chain for simulated and recorded flights (configuration, order, round trips)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from aerowrench.aero.wind import ConstantWind
+from aerowrench.control import ControllerGains
+from aerowrench.control.trajectories import Hover
+from aerowrench.errors import ScenarioError
+from aerowrench.estimation.wrench import estimator_update, initial_state
+from aerowrench.io.offline import estimate_log
+from aerowrench.observer import Observer, ObserverConfig, load_observer_config
+from aerowrench.plant.disturbances import Box, PointForce
+from aerowrench.sensors import PERFECT, REALISTIC, Measurement
+from aerowrench.sim import SimConfig, simulate
+from aerowrench.vehicle import get_preset
+
+SEED = get_preset("seed")
+GAINS = ControllerGains(kp=(4.0, 4.0, 4.0), kv=(5.0, 5.0, 8.0), kR=(400.0, 400.0, 100.0),
+                        kw=(40.0, 40.0, 20.0))
+EYE6 = np.eye(6)
+
+
+def _hover_meas(t, f_ext_W=np.zeros(3), veh=SEED):
+    """A hovering vehicle's measurement with a constant external force (perfect sensors)."""
+    n = veh.n_rotors
+    om = np.full(n, veh.hover_omega)
+    # the rotors hold the weight; the external force accelerates the vehicle: a = f/m
+    acc = np.array([0.0, 0.0, -veh.g]) + f_ext_W / veh.mass
+    return Measurement(t, acc, np.zeros(3), om, np.zeros(3), f_ext_W / veh.mass * t, np.array([1.0, 0, 0, 0]))
+
+
+# ------------------------------------------------------------------------------ configuration
+def test_config_from_toml_and_errors_name_the_field(tmp_path):
+    p = tmp_path / "obs.toml"
+    p.write_text('estimator = "momentum"\nk_f = [2.0, 2.0, 4.0]\nnoise = "realistic"\n'
+                 '[wind]\nmodel = "seed"\nq_wind = 1.5\n[localisation]\nhull = "vehicle"\n')
+    c = load_observer_config(p)
+    assert c.estimator == "momentum" and c.gains.k_f == (2.0, 2.0, 4.0)
+    assert c.wind.model == "seed" and c.wind.params(1e-3).q_wind == 1.5
+    assert c.localisation.hull == "vehicle"
+    # the same under an [observer] table, and written back
+    q = tmp_path / "obs2.toml"
+    q.write_text(c.to_toml())
+    assert load_observer_config(q) == c
+    for text, field in (('estimator = "kalman"', "estimator"), ("k_f = -1.0", "k_f"),
+                        ("bogus = 1", "bogus"), ('noise = "loud"', "noise"),
+                        ('[wind]\nmodel = "seed"\nmethod = "guess"', "wind"),
+                        ('[wind]\nmodel = "seed"\nq_wind = -2.0', "q_wind"),
+                        ("false_alarm_rate = 0.0", "false_alarm_rate")):
+        p.write_text(text + "\n")
+        with pytest.raises(ScenarioError, match=field):
+            load_observer_config(p)
+    p.write_bytes(b"\xff\xfe\x00garbage")
+    with pytest.raises(ScenarioError, match="UTF-8"):
+        load_observer_config(p)
+
+
+def test_observer_needs_noise_figures_or_a_covariance():
+    from aerowrench.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="noise"):
+        Observer(ObserverConfig(), SEED)
+    Observer(ObserverConfig(), SEED, noise_covariance=EYE6)
+    Observer(ObserverConfig(noise="realistic"), SEED)
+
+
+# ------------------------------------------------------------------------------ physics through it
+@pytest.mark.parametrize("kind", ["momentum", "acceleration", "hybrid"])
+def test_force_step_reaches_63_percent_at_one_over_K(kind):
+    """A 1 N step through the whole observer: 63.2 % of it after 1/K (first-order filter)."""
+    K = 4.0
+    obs = Observer(ObserverConfig(estimator=kind, k_f=K, k_m=6.0, noise="perfect"), SEED, dt=1e-3)
+    f = np.array([1.0, 0.0, 0.0])
+    dt = 1e-3
+    out = [obs.step(_hover_meas(k * dt, f), dt).f_ext_W[0] for k in range(int(round(1.0 / K / dt)) + 1)]
+    # momentum: one sample of delay (it needs two samples of momentum)
+    assert out[-1] == pytest.approx(1 - math.exp(-1), abs=0.01)
+
+
+def test_observer_is_the_composition_of_its_pure_steps():
+    """Without wind the observer's wrench is exactly estimator_update's, and chi2 its quadratic form."""
+    cfg = ObserverConfig(estimator="hybrid", k_f=5.0, noise="realistic")
+    obs = Observer(cfg, SEED)
+    st = initial_state()
+    rng = np.random.default_rng(3)
+    for k in range(50):
+        m = _hover_meas(0.01 * k, rng.normal(0, 0.5, 3))
+        e = obs.step(m, 0.01)
+        st = estimator_update("hybrid", st, m, 0.01, SEED, cfg.gains)
+        np.testing.assert_array_equal(e.f_ext_W, st.f_W)
+        np.testing.assert_array_equal(e.m_ext_B, st.m_B)
+        x = np.concatenate([st.f_W, st.m_B])
+        chi2 = dict((d.name, d) for d in e.detectors)["chi2"]
+        assert chi2.stat == pytest.approx(x @ np.linalg.inv(obs.noise_covariance + np.diag(
+            np.array([cfg.min_force] * 3 + [cfg.min_torque] * 3) ** 2 / chi2.threshold)) @ x, rel=1e-9)
+        assert e.contact == chi2.flag
+    # the row has every column the observer announces, in the log schema's names
+    assert list(e.row()) == obs.columns
+
+
+def test_reset_forgets_everything():
+    obs = Observer(ObserverConfig(noise="realistic", wind={"model": "seed"}, localisation={}), SEED)
+    ms = [_hover_meas(0.01 * k, np.array([0.0, 1.0, 0.0])) for k in range(30)]
+    a = [obs.step(m, 0.01) for m in ms]
+    obs.reset()
+    b = [obs.step(m, 0.01) for m in ms]
+    for x, y in zip(a, b, strict=True):
+        assert x.row() == pytest.approx(y.row(), nan_ok=True)
+
+
+# ------------------------------------------------------------------------------ round trip
+def test_sim_to_csv_to_estimate_reproduces_the_online_observer(tmp_path):
+    """A windy run with a contact and localisation, exported as CSV and re-estimated offline with the
+    same observer file, gives the same wrench, wind, flags and contact point to 1e-9."""
+    p = tmp_path / "observer.toml"
+    p.write_text('estimator = "hybrid"\nk_f = 5.0\nk_m = 6.0\nnoise = "realistic"\n'
+                 '[wind]\nmodel = "seed"\n[localisation]\nhull = "vehicle"\n')
+    ocfg = load_observer_config(p)
+    cfg = SimConfig(duration=8.0, observer=ocfg, controller_gains=GAINS, sensors=REALISTIC, seed=4)
+    push = PointForce((0.0, -2.0, 0.0), (0.0, 0.25, 0.0), Box(4.0, 6.5), kind="contact")
+    res = simulate(SEED, Hover((0.0, 0.0, -1.0)), [push], cfg, wind=ConstantWind(3.0, 0.5))
+    on = res.log
+    assert on["det_contact_flag"].any() and np.isfinite(on["est_contact_point_B_x"]).any()
+    csv = tmp_path / "flight.csv"
+    on[[c for c in on.columns if c == "t" or c.startswith("meas_")]].to_csv(csv, index=False)
+    off = estimate_log(csv, vehicle="seed", observer=load_observer_config(p), figures=False).log
+    est_cols = [c for c in on.columns if c.startswith(("est_", "det_"))]
+    assert {"est_wind_W_x", "est_f_contact_W_x", "est_contact_point_B_x", "det_nis_flag"} <= set(est_cols)
+    for c in est_cols:
+        a, b = on[c].to_numpy(), off[c].to_numpy()
+        if c.endswith("_flag"):
+            assert (a == b).all(), c
+        else:
+            np.testing.assert_allclose(b, a, rtol=0, atol=1e-9, err_msg=c)
+
+
+def test_localisation_is_fed_the_contact_part_in_wind():
+    """In 3 m/s wind the contact point of a push comes out as in calm air (the aerodynamic wrench
+    is taken out before the line of action is formed)."""
+    ocfg = ObserverConfig(k_f=8.0, k_m=8.0, wind={"model": "seed"}, localisation={})
+    errs = {}
+    for V in (0.0, 3.0):
+        cfg = SimConfig(duration=7.0, observer=ocfg, controller_gains=GAINS, sensors=REALISTIC, seed=2)
+        push = PointForce((0.0, -2.0, 0.0), (0.0, 0.25, 0.0), Box(4.0, 6.5), kind="contact")
+        log = simulate(SEED, Hover((0.0, 0.0, -1.0)), [push], cfg, wind=ConstantWind(V, 0.5)).log
+        e = log[["est_contact_point_B_x", "est_contact_point_B_y", "est_contact_point_B_z"]].to_numpy()
+        tr = log[["true_contact_point_B_x", "true_contact_point_B_y", "true_contact_point_B_z"]].to_numpy()
+        ok = np.isfinite(e).all(1) & np.isfinite(tr).all(1) & (log.t.to_numpy() > 4.5)
+        assert ok.sum() > 100
+        errs[V] = float(np.median(np.linalg.norm(e[ok] - tr[ok], axis=1)))
+    print(f"median contact-point error: calm {errs[0.0] * 1e3:.1f} mm, 3 m/s {errs[3.0] * 1e3:.1f} mm")
+    assert errs[3.0] <= 2.0 * max(errs[0.0], 0.005)
