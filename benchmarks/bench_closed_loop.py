@@ -66,6 +66,7 @@ def bench(duration: float, repeat: int) -> dict:
     from aerowrench.control.tracking import SEED_GAINS, TrackingController
     from aerowrench.control.trajectories import Hover
     from aerowrench.estimation.wrench import ESTIMATORS, EstimatorGains, make_estimator
+    from aerowrench.observer import Observer, ObserverConfig
     from aerowrench.plant.disturbances import Box, PointForce
     from aerowrench.plant.dynamics import RigidBodyPlant, hover_state, integrate
     from aerowrench.sensors import REALISTIC, SensorModel
@@ -76,8 +77,8 @@ def bench(duration: float, repeat: int) -> dict:
     dt_p, dt_c = 1e-3, 1e-2
     S = int(round(dt_c / dt_p))
     push = [PointForce((5.0, 0.0, 0.0), profile=Box(1.0, duration / 2), kind="wind")]
-    cfg = SimConfig(duration=duration, dt_physics=dt_p, dt_control=dt_c, estimator="hybrid",
-                    sensors=REALISTIC, seed=0)
+    cfg = SimConfig(duration=duration, dt_physics=dt_p, dt_control=dt_c,
+                    observer=ObserverConfig(estimator="hybrid"), sensors=REALISTIC, seed=0)
 
     # warm-up: JIT compile (or load the cache) and touch every code path once
     simulate(v, Hover(), push, SimConfig(duration=0.5, dt_physics=dt_p, dt_control=dt_c))
@@ -119,6 +120,9 @@ def bench(duration: float, repeat: int) -> dict:
     chi2_det = Chi2Detector(cov, dt_c)
     det_us = per_call_us(lambda: (seed_det.update(z3, z3, z3), chi2_det.update(z3, z3, z3)),
                          number=5000)
+    obs = Observer(cfg.observer, v, dt=dt_c, sensors=cfg.sensors, noise_covariance=cov)
+    obs.step(meas, dt_c)
+    observer_us = per_call_us(lambda: obs.step(meas, dt_c), number=2000)
 
     plant = RigidBodyPlant(v, dt_p)
     plant.reset(x0, om0)
@@ -162,6 +166,7 @@ def bench(duration: float, repeat: int) -> dict:
         "controller_step_us": ctrl_us,
         "sensor_measure_us": sensor_us,
         "detectors_update_us": det_us,
+        "observer_step_us": observer_us,
         "plant_us_per_physics_step": plant_step_us,
         "plant_observe_us": plant_obs_us,
         "plant_kernel_us_per_physics_step": kernel_us,
@@ -191,6 +196,7 @@ def print_table(res: dict) -> None:
         ("controller step", f"{res['controller_step_us']:.1f} µs"),
         ("sensor measurement", f"{res['sensor_measure_us']:.1f} µs"),
         ("detectors (seed + chi2)", f"{res['detectors_update_us']:.1f} µs"),
+        ("observer step (estimator + detectors, no wind)", f"{res['observer_step_us']:.1f} µs"),
         ("plant alone, per physics step (10-step calls)", f"{res['plant_us_per_physics_step']:.2f} µs"),
         ("plant observe (truth), per control step", f"{res['plant_observe_us']:.1f} µs"),
         ("plant kernel only, per physics step", f"{res['plant_kernel_us_per_physics_step']:.3f} µs"),

@@ -21,3 +21,45 @@ except PackageNotFoundError:  # pragma: no cover - running from a source tree th
     __version__ = "0+unknown"
 
 del PackageNotFoundError, version
+
+#: The public API: name -> module that defines it (imported on first use, so ``import aerowrench``
+#: stays cheap and the command line starts fast).
+_API = {
+    # vehicles and measurements
+    "VehicleParams": "vehicle", "get_preset": "vehicle", "PRESETS": "vehicle",
+    "Measurement": "sensors", "SensorParams": "sensors", "SensorModel": "sensors",
+    "PERFECT": "sensors", "REALISTIC": "sensors",
+    # the online chain
+    "Observer": "observer", "ObserverConfig": "observer", "Estimate": "observer",
+    "load_observer_config": "observer",
+    "EstimatorGains": "estimation.wrench", "WrenchEstimator": "estimation.wrench",
+    "WindEstimator": "estimation.wind", "WindEstimatorParams": "estimation.wind",
+    "EstimatorAeroModel": "aero.model",
+    # simulation
+    "simulate": "sim.harness", "SimConfig": "sim.harness", "SimResult": "sim.harness",
+    "RigidBodyPlant": "plant.dynamics", "TrackingController": "control.tracking",
+    "ControllerGains": "control.tracking",
+    "load_scenario": "experiments.scenarios", "run_scenario": "experiments.runner",
+    # recorded flights
+    "read_log": "io", "estimate_log": "io.offline",
+    # errors
+    "AerowrenchError": "errors", "ParameterError": "errors", "LogError": "errors",
+    "ScenarioError": "errors",
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str):
+    mod = _API.get(name)
+    if mod is None:
+        raise AttributeError(f"module 'aerowrench' has no attribute {name!r}")
+    from importlib import import_module
+
+    value = getattr(import_module(f"{__name__}.{mod}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
