@@ -155,3 +155,22 @@ def test_localisation_is_fed_the_contact_part_in_wind():
         errs[V] = float(np.median(np.linalg.norm(e[ok] - tr[ok], axis=1)))
     print(f"median contact-point error: calm {errs[0.0] * 1e3:.1f} mm, 3 m/s {errs[3.0] * 1e3:.1f} mm")
     assert errs[3.0] <= 2.0 * max(errs[0.0], 0.005)
+
+
+def test_mujoco_wall_in_wind_localises_on_the_contact_part():
+    """The MuJoCo wall press in a 3 m/s side wind, from the shipped scenario (wind + MuJoCo + wind
+    estimation + localisation): the contact point comes out within a few mm (measured 3.9 mm median,
+    against 1.0 mm in calm air and 92 mm when the localiser is fed the total external wrench)."""
+    pytest.importorskip("mujoco")
+    from aerowrench.experiments.runner import run_scenario
+
+    calm = run_scenario("mujoco_wall_contact", None).result.metrics
+    windy = run_scenario("mujoco_wall_wind", None)
+    m = windy.result.metrics
+    assert windy.result.info["plant"] == "mujoco" and windy.result.info["discrimination"]
+    print(f"wall contact point: calm {calm['contact_location_median_err_m'] * 1e3:.1f} mm, "
+          f"3 m/s wind {m['contact_location_median_err_m'] * 1e3:.1f} mm")
+    assert calm["contact_location_median_err_m"] < 0.0015
+    assert m["contact_location_median_err_m"] < 0.005
+    assert m["wind_rmse_m_s"] < 0.15
+    assert m["contact_detection_latency_s"] <= 0.02 and m["contact_false_alarm_events"] == 0
