@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import json
 import math
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -157,7 +160,7 @@ def test_localisation_is_fed_the_contact_part_in_wind():
     assert errs[3.0] <= 2.0 * max(errs[0.0], 0.005)
 
 
-def test_mujoco_wall_in_wind_localises_on_the_contact_part():
+def test_mujoco_wall_in_wind_localises_on_the_contact_part(tmp_path):
     """The MuJoCo wall press in a 3 m/s side wind, from the shipped scenario (wind + MuJoCo + wind
     estimation + localisation): the contact point comes out within a few mm (measured 3.9 mm median,
     against 1.0 mm in calm air and 92 mm when the localiser is fed the total external wrench)."""
@@ -165,9 +168,12 @@ def test_mujoco_wall_in_wind_localises_on_the_contact_part():
     from aerowrench.experiments.runner import run_scenario
 
     calm = run_scenario("mujoco_wall_contact", None).result.metrics
-    windy = run_scenario("mujoco_wall_wind", None)
-    m = windy.result.metrics
-    assert windy.result.info["plant"] == "mujoco" and windy.result.info["discrimination"]
+    out = tmp_path / "wall_wind"
+    r = subprocess.run([sys.executable, "-m", "aerowrench.cli", "run", "mujoco_wall_wind", "--out", str(out),
+                        "--no-figures"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["plant"] == "mujoco" and "wind_rmse_m_s" in m
     print(f"wall contact point: calm {calm['contact_location_median_err_m'] * 1e3:.1f} mm, "
           f"3 m/s wind {m['contact_location_median_err_m'] * 1e3:.1f} mm")
     assert calm["contact_location_median_err_m"] < 0.0015
