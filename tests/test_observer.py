@@ -18,7 +18,7 @@ from aerowrench.estimation.wrench import estimator_update, initial_state
 from aerowrench.io.offline import estimate_log
 from aerowrench.observer import Observer, ObserverConfig, load_observer_config
 from aerowrench.plant.disturbances import Box, PointForce
-from aerowrench.sensors import PERFECT, REALISTIC, Measurement
+from aerowrench.sensors import REALISTIC, Measurement
 from aerowrench.sim import SimConfig, simulate
 from aerowrench.vehicle import get_preset
 
@@ -28,8 +28,9 @@ GAINS = ControllerGains(kp=(4.0, 4.0, 4.0), kv=(5.0, 5.0, 8.0), kR=(400.0, 400.0
 EYE6 = np.eye(6)
 
 
-def _hover_meas(t, f_ext_W=np.zeros(3), veh=SEED):
+def _hover_meas(t, f_ext_W=None, veh=SEED):
     """A hovering vehicle's measurement with a constant external force (perfect sensors)."""
+    f_ext_W = np.zeros(3) if f_ext_W is None else f_ext_W
     n = veh.n_rotors
     om = np.full(n, veh.hover_omega)
     # the rotors hold the weight; the external force accelerates the vehicle: a = f/m

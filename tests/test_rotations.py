@@ -15,6 +15,7 @@ from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 from scipy.spatial.transform import Rotation
 
+from aerowrench.kernels import quat_mul_nb, quat_to_rotmat_into, quat_to_rotmat_nb
 from aerowrench.rotations import (
     cross,
     from_scipy,
@@ -62,6 +63,27 @@ def test_quat_rotmat_quat_round_trip(q):
     assert same_rotation(q, q2, 1e-12), f"round trip {q} -> {q2} (tol |q·q2| = 1 ± 1e-12)"
     if abs(q[0]) > 1e-6:  # at w = 0 (180° turns) q and -q both have w >= 0
         np.testing.assert_allclose(q2, quat_normalize(q), atol=1e-12)
+
+
+any_quat = arrays(np.float64, 4, elements=st.floats(-2.0, 2.0, allow_nan=False, allow_infinity=False))
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.one_of(unit_quat(), any_quat))
+def test_compiled_rotmat_is_the_numpy_reference_bit_for_bit(q):
+    """The one compiled quaternion -> matrix (aerowrench.kernels, used by every kernel and the MuJoCo
+    plant) equals the readable numpy reference exactly, unit or not (the same 9 formulas, in order)."""
+    R = quat_to_rotmat(q)
+    np.testing.assert_array_equal(quat_to_rotmat_nb(q), R)
+    out = np.full((3, 3), np.nan)
+    quat_to_rotmat_into(q, out)
+    np.testing.assert_array_equal(out, R)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.one_of(unit_quat(), any_quat), st.one_of(unit_quat(), any_quat))
+def test_compiled_quat_mul_is_the_numpy_reference_bit_for_bit(p, q):
+    np.testing.assert_array_equal(quat_mul_nb(p, q), quat_mul(p, q))
 
 
 @settings(max_examples=200, deadline=None)

@@ -246,6 +246,8 @@ def cmd_estimate(args) -> int:
 
     res = estimate_log(args.log, vehicle=args.vehicle, out_dir=Path(args.out),
                        observer=_observer_from_args(args), fmt=args.format, figures=not args.no_figures)
+    for w in res.warnings:
+        print(f"aerowrench: warning: {w}", file=sys.stderr)
     for line in res.summary_lines():
         print(line)
     return 0
@@ -421,6 +423,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--mass", type=float, default=None, help="known mass (kg); else per unit mass")
     p.set_defaults(func=cmd_identify)
     _add_aero_commands(sub)
+    from .io.live import add_commands
+
+    add_commands(sub, observer_options=add_observer_options, observer_config=_observer_from_args)
     return ap
 
 

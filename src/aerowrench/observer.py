@@ -51,7 +51,7 @@ from pydantic import (
 from .errors import ParameterError, ScenarioError
 from .estimation.wind import WindEstimator, WindEstimatorParams, WindState
 from .estimation.wrench import ESTIMATORS, EstimatorGains, EstimatorState, estimator_update, initial_state
-from .rotations import quat_to_rotmat
+from .rotations import quat_exp, quat_mul, quat_to_rotmat
 from .sensors import SENSOR_PRESETS, Measurement, SensorParams
 from .vehicle import VehicleParams, rotor_wrench
 
@@ -123,6 +123,35 @@ def _noise_spec():
 NoiseSpec = _noise_spec()
 
 
+class ValiditySection(_M):
+    """The measurement validity layer: what a sample must satisfy to be used (per channel).
+
+    A sample of a channel (``acc``, ``gyro``, ``omega``, ``pos``, ``vel``, ``att``, ``power``) is
+    dropped when it is not finite, outside its sensor's plausible range, or (accelerometer and gyro)
+    jumps from the last accepted sample by more than a physical vehicle can; the estimators coast
+    over a dropped sample (they hold their estimate; the wind filter only predicts, its covariance
+    growing). When a channel the observer uses has had no accepted sample for ``max_gap`` the
+    estimate is marked invalid; the detectors neither fire nor latch on coasted or invalid
+    estimates, nor for ``rearm_time`` after the estimate is valid again.
+    """
+
+    max_acc: float = Field(160.0, gt=0, description="m/s²: |a| above it is not a reading (16 g full scale)")
+    max_acc_step: float = Field(100.0, gt=0, description="m/s²: largest change between consecutive samples")
+    max_gyro: float = Field(35.0, gt=0, description="rad/s: |w| above it is not a reading (2000 °/s)")
+    max_gyro_step: float = Field(20.0, gt=0, description="rad/s: largest change between consecutive samples")
+    max_speed: float = Field(100.0, gt=0, description="m/s: state-estimate speed")
+    max_position: float = Field(1e5, gt=0, description="m: state-estimate distance from the origin")
+    max_omega: float | None = Field(None, gt=0, description="rad/s per rotor; None: 2 × the vehicle's "
+                                    "omega_max")
+    max_power: float = Field(1e4, gt=0, description="W per motor")
+    quat_norm_tol: float = Field(0.1, gt=0, lt=1, description="largest | |q| - 1 |")
+    max_gap: float = Field(0.1, gt=0, le=10, description="s without an accepted sample of a channel the "
+                           "observer uses before the estimate is invalid")
+    rearm_time: float | None = Field(None, ge=0, le=60, description="s after the estimate is valid "
+                                     "again before a detector may fire; None: 2/K (the estimator's "
+                                     "recovery)")
+
+
 class ObserverConfig(_M):
     """Everything the observer needs besides the vehicle (validated; loadable from TOML).
 
@@ -150,6 +179,8 @@ class ObserverConfig(_M):
         given, they replace ``min_force`` / ``min_torque`` (a log of an unknown vehicle).
     seed_threshold : float
         Threshold of the seed's torque-residual detector (N·m).
+    validity : ValiditySection
+        What a measurement must satisfy to be used.
     wind : WindSection or None
         Online wind estimation and discrimination (needs rotor power for the power terms).
     localisation : LocalisationSection or None
@@ -168,6 +199,7 @@ class ObserverConfig(_M):
     min_force_weight: float | None = Field(None, ge=0, le=10)
     min_torque_weight: float | None = Field(None, ge=0, le=10)
     seed_threshold: float = Field(0.2, gt=0)
+    validity: ValiditySection = ValiditySection()
     wind: WindSection | None = None
     localisation: LocalisationSection | None = None
 
@@ -265,6 +297,58 @@ def load_observer_config(path) -> ObserverConfig:
         raise ScenarioError(f"{p}: invalid observer configuration: {errs}") from None
 
 
+# ------------------------------------------------------------------------------------ validity
+#: Measurement channels and the :class:`Measurement` field of each.
+CHANNELS = {"acc": "acc_B", "gyro": "gyro_B", "omega": "omega", "pos": "p_W", "vel": "v_W", "att": "q_WB",
+            "power": "power"}
+#: The channels each wrench estimator reads (the wind filter reads omega, vel, att, acc and power).
+ESTIMATOR_CHANNELS = {"momentum": ("gyro", "omega", "vel", "att"),
+                      "acceleration": ("acc", "gyro", "omega", "att"),
+                      "hybrid": ("acc", "gyro", "omega", "att")}
+WIND_CHANNELS = ("omega", "vel", "att")
+
+
+def check_measurement(meas: Measurement, last: dict, vc: ValiditySection, omega_max: float) -> dict:
+    """Which channels of one sample are usable: ``{channel: bool}`` (absent: the channel is not measured).
+
+    ``last`` maps a channel to ``(t, value)`` of its last accepted sample (for the step checks,
+    applied only when that sample is recent, so a lasting change of level is accepted after
+    ``max_gap``).
+    """
+    ok = {}
+    with np.errstate(over="ignore", invalid="ignore"):
+        for ch, fld in CHANNELS.items():
+            _check_channel(ch, getattr(meas, fld), meas.t, last, vc, omega_max, ok)
+    return ok
+
+
+def _check_channel(ch: str, v, t: float, last: dict, vc: ValiditySection, omega_max: float, ok: dict) -> None:
+    """One channel of :func:`check_measurement`: sets ``ok[ch]`` (nothing when not measured)."""
+    if v is None:
+        return
+    a = np.asarray(v, dtype=float)
+    good = bool(np.all(np.isfinite(a)))
+    if good:
+        if ch == "acc" or ch == "gyro":
+            lim, step = (vc.max_acc, vc.max_acc_step) if ch == "acc" else (vc.max_gyro, vc.max_gyro_step)
+            good = float(a @ a) <= lim * lim
+            prev = last.get(ch)
+            if good and prev is not None and t - prev[0] <= vc.max_gap:
+                d = a - prev[1]
+                good = float(d @ d) <= step * step
+        elif ch == "omega":
+            good = bool(np.all(a >= 0.0) and np.all(a <= omega_max))
+        elif ch == "pos":
+            good = float(a @ a) <= vc.max_position**2
+        elif ch == "vel":
+            good = float(a @ a) <= vc.max_speed**2
+        elif ch == "att":
+            good = abs(math.sqrt(float(a @ a)) - 1.0) <= vc.quat_norm_tol
+        else:
+            good = bool(np.all(np.abs(a) <= vc.max_power))  # regenerating ESCs read slightly negative
+    ok[ch] = good
+
+
 # ---------------------------------------------------------------------------------------- outputs
 class DetectorOutput(NamedTuple):
     """One detector's verdict on one sample: statistic, threshold (its units), flag."""
@@ -291,6 +375,9 @@ class Estimate:
     contact : bool, the fused contact flag
     contact_point_B, contact_point_std_B : (3,) or None, contact point on the hull and its spread
         (m, body FRD; NaN while no contact is flagged; None without localisation)
+    valid : bool, every channel the observer uses had an accepted sample within the validity gap
+    coasting : bool, the wrench estimate was held over this sample (a channel it reads was dropped)
+    dropped : the channels of this sample the validity layer rejected
     """
 
     t: float
@@ -306,10 +393,13 @@ class Estimate:
     contact_point_B: np.ndarray | None = None
     contact_point_std_B: np.ndarray | None = None
     valid: bool = True
+    coasting: bool = False
+    dropped: tuple[str, ...] = ()
 
     def values(self) -> dict[str, object]:
         """Schema base name → value (vectors as arrays): what a recorder writes."""
-        out: dict[str, object] = {"est_f_ext_W": self.f_ext_W, "est_m_ext_B": self.m_ext_B}
+        out: dict[str, object] = {"est_f_ext_W": self.f_ext_W, "est_m_ext_B": self.m_ext_B,
+                                  "est_valid": self.valid}
         if self.wind_W is not None:
             out.update(est_wind_W=self.wind_W, est_f_aero_W=self.f_aero_W, est_m_aero_B=self.m_aero_B,
                        est_f_contact_W=self.f_contact_W, est_m_contact_B=self.m_contact_B)
@@ -336,12 +426,26 @@ class ObserverState(NamedTuple):
     wind : WindState or None
     contact : bool, the fused flag of the previous sample (gates the wind filter's force update)
     t0 : float or None, time of the first sample (s): the start-up (arming) clock
+    t_prev : float or None, time of the previous sample with a usable clock (s)
+    last : dict, channel -> (t, value) of its last accepted sample
+    pending, wind_pending : float, s coasted by the wrench estimator / wind filter since their
+        last update (the next update spans them)
+    aero : the aerodynamic wrench of the last wind update (held while the wind filter coasts)
+    valid : bool, the previous estimate was valid
+    rearm_until : float, s: no detector fires before (recovery after an invalid stretch)
     """
 
     wrench: EstimatorState
     wind: WindState | None
     contact: bool
     t0: float | None
+    t_prev: float | None = None
+    last: dict | None = None
+    pending: float = 0.0
+    wind_pending: float = 0.0
+    aero: tuple | None = None
+    valid: bool = True
+    rearm_until: float = -math.inf
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -372,14 +476,15 @@ def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, 
     m_B_rotor : (3,) body torque of the measured rotor speeds through the rotor model (N·m)
     aero : ((3,), (3,)) or None, the model's aerodynamic wrench (wind mode)
     nis_force, nis_power : wind filter's force NIS and averaged power NIS (wind mode)
-    armed : bool, past the start-up time (wind mode; without wind always armed)
+    armed : bool, the detectors may fire: the estimate is valid and not coasting, and past the
+        start-up time (wind mode) and the re-arm time after an invalid stretch
     """
     e = np.concatenate((f_c_W, m_c_B))
     if aero is None:
         s_stat = float(np.linalg.norm(m_B_rotor - m_c_B))
         d2 = float(e @ dm.chi2_info @ e)
-        c_flag = d2 > dm.chi2_threshold
-        outs = (DetectorOutput("seed", s_stat, dm.seed_threshold, s_stat > dm.seed_threshold),
+        c_flag = bool(armed and d2 > dm.chi2_threshold)
+        outs = (DetectorOutput("seed", s_stat, dm.seed_threshold, bool(armed and s_stat > dm.seed_threshold)),
                 DetectorOutput("chi2", d2, dm.chi2_threshold, c_flag))
         return outs, c_flag
     # seed eq. 23-26 with the aerodynamic torque model: residual m_aero - m̂_ext = -m̂_contact
@@ -495,6 +600,12 @@ class Observer:
             rel2 = wp.model_rel_force**2
             gate, pgate = self.wind_estimator.gate, self.wind_estimator.power_gate
             ptest, arm_time = wp.power_test, wp.arm_time
+        vcfg = config.validity
+        self._omega_max = vcfg.max_omega or 2.0 * vehicle.omega_max
+        self._needs = ESTIMATOR_CHANNELS[config.estimator]
+        self._needs_all = tuple(dict.fromkeys(self._needs + (WIND_CHANNELS if config.wind else ())))
+        self._rearm_time = (vcfg.rearm_time if vcfg.rearm_time is not None
+                            else 2.0 / min(min(self.gains.k_f), min(self.gains.k_m)))
         self._det = _DetectorModel(chi2.info, chi2.threshold, var0, rel2, config.seed_threshold, gate, pgate,
                                    ptest, arm_time)
         self.localiser = None
@@ -535,42 +646,124 @@ class Observer:
 
     # ---------------------------------------------------------------------------------- state
     def reset(self) -> None:
-        """Forget every sample."""
+        """Forget every sample (and the counts of dropped ones)."""
         we = self.wind_estimator
         self.state = ObserverState(initial_state(), None if we is None else we.initial_state(), False, None)
+        self.dropped = {ch: 0 for ch in (*CHANNELS, "time")}
+        self.coasted_samples = 0
+        self.invalid_samples = 0
+        self.held_measurement = None
         if self.localiser is not None:
             self.localiser.reset()
 
     def step(self, meas: Measurement, dt: float) -> Estimate:
         """Feed one sample (``dt``: seconds since the previous one); returns its :class:`Estimate`."""
         st = self.state
-        t0 = meas.t if st.t0 is None else st.t0
+        vc = self.config.validity
+        t = float(meas.t)
+        # 0. validity: drop what no sensor can read; the stages below coast over it
+        time_ok = math.isfinite(t) and math.isfinite(dt) and dt > 0 and (st.t_prev is None or t > st.t_prev)
+        if not time_ok:
+            self.dropped["time"] += 1
+            ok = {ch: False for ch in CHANNELS if getattr(meas, CHANNELS[ch]) is not None}
+            t, dt = (st.t_prev if st.t_prev is not None else 0.0), 0.0
+        else:
+            ok = check_measurement(meas, st.last or {}, vc, self._omega_max)
+        last = dict(st.last or {})
+        for ch, good in ok.items():
+            if good:
+                last[ch] = (t, np.array(getattr(meas, CHANNELS[ch]), dtype=float))
+            else:
+                self.dropped[ch] += time_ok
+        held = self._held(meas, ok, last)
+        t0 = t if st.t0 is None else st.t0
         we = self.wind_estimator
-        # 1. wind and the model's aerodynamic wrench
-        aero = None
-        wind_state, nis_f, nis_p, wind_W = st.wind, 0.0, 0.0, None
+        # 1. wind and the model's aerodynamic wrench (the filter only predicts over dropped samples)
+        aero = st.aero
+        wind_state, nis_f, nis_p, wind_W, wind_pending = st.wind, 0.0, 0.0, None, st.wind_pending + dt
         if we is not None:
-            wind_state, wo = we.step(st.wind, meas, dt, st.contact)
-            aero, wind_W = (wo.f_aero_W, wo.m_aero_B), wo.wind_W
-            nis_f, nis_p = wo.nis_force, wind_state.nis_power_avg
+            if held is not None and all(ok.get(ch, False) for ch in WIND_CHANNELS):
+                wind_state, wo = we.step(st.wind, held, wind_pending, st.contact,
+                                         use_force=ok.get("acc", False), use_power=ok.get("power", True))
+                aero, nis_f, nis_p, wind_pending = (wo.f_aero_W, wo.m_aero_B), wo.nis_force, \
+                    wind_state.nis_power_avg, 0.0
+            elif aero is None:
+                aero = (np.zeros(3), np.zeros(3))
+            wind_W = wind_state.x.copy()
         # 2. the external wrench; with a model, the estimator's output is the contact remainder
-        wrench = estimator_update(self.config.estimator, st.wrench, meas, dt, self.vehicle, self.gains,
-                                  known_wrench=aero)
+        pending = st.pending + dt
+        coasting = held is None or not all(ok.get(ch, False) for ch in self._needs)
+        wrench = st.wrench
+        if not coasting:
+            span = pending
+            if pending > self.config.validity.max_gap:
+                # back from a gap: the momentum balance across it would rest on what was not measured,
+                # so the estimate (held over the gap) restarts its differences from this sample
+                wrench, span = wrench._replace(started=False), dt
+            wrench = estimator_update(self.config.estimator, wrench, held, span, self.vehicle, self.gains,
+                                      known_wrench=aero)
+            pending = 0.0
         f_c, m_c = wrench.f_W, wrench.m_B
         f_ext, m_ext = (f_c, m_c) if aero is None else (f_c + aero[0], m_c + aero[1])
-        # 3. detectors on the remainder
-        _, m_rotor = rotor_wrench(meas.omega, self.vehicle)
-        armed = aero is None or meas.t - t0 >= self._det.arm_time
-        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero, nis_f, nis_p, armed)
+        # 3. detectors on the remainder, never on a coasted or invalid estimate
+        valid = all(ch in last and t - last[ch][0] <= vc.max_gap for ch in self._needs_all)
+        rearm_until = st.rearm_until
+        if valid and not st.valid:
+            rearm_until = t + self._rearm_time
+        armed = (aero is None or t - t0 >= self._det.arm_time) and valid and not coasting and t >= rearm_until
+        om = held.omega if held is not None else np.zeros(self.vehicle.n_rotors)
+        _, m_rotor = rotor_wrench(om, self.vehicle)
+        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero if we is not None else None, nis_f, nis_p,
+                               armed)
         # 4. the contact point, from the contact part in the body frame
         c_pt = c_std = None
         if self.localiser is not None:
-            R = quat_to_rotmat(meas.q_WB)
+            R = quat_to_rotmat(held.q_WB if held is not None else np.array([1.0, 0.0, 0.0, 0.0]))
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
-        self.state = ObserverState(wrench, wind_state, contact, t0)
-        return Estimate(float(meas.t), f_ext, m_ext, wind_W,
-                        None if aero is None else aero[0], None if aero is None else aero[1],
-                        f_c, m_c, dets, contact, c_pt, c_std)
+        self.state = ObserverState(wrench, wind_state, contact, t0, t, last, pending, wind_pending, aero,
+                                   valid, rearm_until)
+        self.held_measurement = held if held is not None else meas
+        if not valid:
+            self.invalid_samples += 1
+        self.coasted_samples += coasting
+        return Estimate(t, f_ext, m_ext, wind_W,
+                        None if we is None else aero[0], None if we is None else aero[1],
+                        f_c, m_c, dets, contact, c_pt, c_std, valid, coasting,
+                        tuple(ch for ch, g in ok.items() if not g))
+
+    def _held(self, meas: Measurement, ok: dict, last: dict) -> Measurement | None:
+        """The sample with each rejected channel replaced by its last accepted value (zero-order hold,
+        the attitude propagated with the gyro); None until every channel the observer reads has been
+        accepted once."""
+        if all(ok.values()):
+            return meas
+        vals = {}
+        for ch, fld in CHANNELS.items():
+            if ch not in ok:
+                vals[fld] = None
+            elif ok[ch]:
+                vals[fld] = getattr(meas, fld)
+            elif ch in last:
+                vals[fld] = last[ch][1]
+            elif ch == "power":
+                vals[fld] = None  # never read yet: as if not measured
+            elif ch in self._needs_all:
+                return None
+            else:
+                vals[fld] = getattr(meas, fld)  # not read by any stage
+        prev = self.held_measurement
+        if not ok.get("att", True) and prev is not None and "gyro" in last:
+            # the attitude coasts on the gyro (body rates, FRD): q <- q ⊗ exp(w dt)
+            dt = meas.t - prev.t
+            if 0.0 < dt <= 1.0:
+                q = quat_mul(np.asarray(prev.q_WB, dtype=float), quat_exp(vals["gyro_B"] * dt))
+                vals["q_WB"] = q / np.linalg.norm(q)
+        return Measurement(meas.t, **vals)
+
+    def stats(self) -> dict:
+        """Counts since the last reset (JSON-ready): dropped samples per channel, coasted, invalid."""
+        return {"dropped_samples": dict(self.dropped), "coasted_samples": int(self.coasted_samples),
+                "invalid_samples": int(self.invalid_samples)}
 
     def run(self, measurements, dt0: float | None = None):
         """Estimates of a sequence of measurements (``dt`` from their own times; the first uses ``dt0``

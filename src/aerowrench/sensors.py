@@ -31,7 +31,8 @@ import numpy as np
 from .errors import ParameterError
 from .rotations import quat_exp, quat_mul
 
-__all__ = ["Measurement", "SensorParams", "PERFECT", "REALISTIC", "SensorModel", "SENSOR_PRESETS"]
+__all__ = ["Measurement", "SensorParams", "PERFECT", "REALISTIC", "SensorModel", "SENSOR_PRESETS",
+           "SensorFault", "apply_faults", "FAULT_CHANNELS", "FAULT_KINDS"]
 
 
 @dataclass(frozen=True)
@@ -249,3 +250,75 @@ class SensorModel:
             q,
             self._hold("power", p.power_rate_hz, t, P),
         )
+
+
+#: Measurement fields a fault can hit, by channel name (as the observer's validity layer names them).
+FAULT_CHANNELS = {"acc": "acc_B", "gyro": "gyro_B", "omega": "omega", "pos": "p_W", "vel": "v_W",
+                  "att": "q_WB", "power": "power"}
+FAULT_KINDS = ("nan", "dropout", "spike", "stuck")
+
+
+@dataclass(frozen=True)
+class SensorFault:
+    """A fault injected into one measurement channel (simulation only; the truth is untouched).
+
+    Parameters
+    ----------
+    channel : {"acc", "gyro", "omega", "pos", "vel", "att", "power"}
+    kind : {"nan", "dropout", "spike", "stuck"}
+        ``nan``: one sample is NaN (at ``start``); ``dropout``: the channel reads NaN (no data) for
+        ``duration``; ``spike``: one sample is multiplied by ``factor`` (a bit error); ``stuck``:
+        the channel repeats its value at ``start`` for ``duration``.
+    start : float, s
+    duration : float, s (dropout, stuck)
+    factor : float (spike)
+    """
+
+    channel: str
+    kind: str
+    start: float
+    duration: float = 0.0
+    factor: float = 1e6
+
+    def __post_init__(self):
+        if self.channel not in FAULT_CHANNELS:
+            raise ParameterError("SensorFault.channel", f"unknown channel {self.channel!r}; known: "
+                                 f"{', '.join(FAULT_CHANNELS)}")
+        if self.kind not in FAULT_KINDS:
+            raise ParameterError("SensorFault.kind",
+                                 f"unknown kind {self.kind!r}; known: {', '.join(FAULT_KINDS)}")
+        for f in ("start", "duration", "factor"):
+            v = getattr(self, f)
+            if not (isinstance(v, int | float) and math.isfinite(v)) or (f != "factor" and v < 0):
+                rule = "finite and >= 0" if f != "factor" else "finite"
+                raise ParameterError(f"SensorFault.{f}", f"must be {rule}, got {v!r}")
+
+    def active(self, t: float, dt: float) -> bool:
+        """Whether the fault acts on the sample at ``t`` (sample period ``dt``)."""
+        if self.kind in ("nan", "spike"):
+            return self.start - 0.5 * dt <= t < self.start + 0.5 * dt
+        return self.start - 1e-9 <= t < self.start + self.duration - 1e-9
+
+
+def apply_faults(meas: Measurement, faults, dt: float, stuck: dict) -> Measurement:
+    """The measurement with the active faults applied. ``stuck`` keeps the frozen values between calls."""
+    changes = {}
+    for f in faults:
+        fld = FAULT_CHANNELS[f.channel]
+        v = getattr(meas, fld)
+        if v is None:
+            continue
+        if not f.active(meas.t, dt):
+            stuck.pop(id(f), None)
+            continue
+        if f.kind in ("nan", "dropout"):
+            changes[fld] = np.full(np.shape(v), np.nan)
+        elif f.kind == "spike":
+            changes[fld] = np.asarray(v, dtype=float) * f.factor
+        else:
+            changes[fld] = stuck.setdefault(id(f), np.array(v, dtype=float))
+    if not changes:
+        return meas
+    from dataclasses import replace
+
+    return replace(meas, **changes)

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from aerowrench.observer import ObserverConfig
 from aerowrench.contact.detection import Chi2Detector, SeedDetector, calibrate_noise
 from aerowrench.control.trajectories import Hover
 from aerowrench.errors import ParameterError
 from aerowrench.estimation.wrench import EstimatorGains
+from aerowrench.observer import ObserverConfig
 from aerowrench.plant.disturbances import Box, PointForce
 from aerowrench.sensors import REALISTIC
 from aerowrench.sim.harness import SimConfig, simulate

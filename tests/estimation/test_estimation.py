@@ -14,7 +14,6 @@ import math
 import numpy as np
 import pytest
 
-from aerowrench.observer import ObserverConfig
 from aerowrench.control.trajectories import Hover
 from aerowrench.errors import ParameterError
 from aerowrench.estimation.wrench import (
@@ -25,6 +24,7 @@ from aerowrench.estimation.wrench import (
     initial_state,
     make_estimator,
 )
+from aerowrench.observer import ObserverConfig
 from aerowrench.plant.disturbances import Box, PointForce, Torque
 from aerowrench.rotations import quat_normalize, quat_to_rotmat
 from aerowrench.sensors import PERFECT, REALISTIC, Measurement

@@ -5,12 +5,13 @@ The estimator's aerodynamic model is the one fitted in the virtual wind tunnel
 the plant's.
 """
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from aerowrench.aero.model import EstimatorAeroModel
+from aerowrench.aero.model import INFLOW_NEWTON, EstimatorAeroModel
 from aerowrench.estimation.wind import WindEstimatorParams, model_eval
 from aerowrench.experiments.runner import run_scenario
 from aerowrench.experiments.scenarios import models_dir
@@ -19,16 +20,70 @@ from aerowrench.experiments.wind_table import steady_wind_table, summarise
 MODEL = EstimatorAeroModel.load(models_dir() / "seed.aero.npz")
 
 
+def numpy_model(model: EstimatorAeroModel, omega, v_r_B):
+    """The estimator's model transcribed in numpy, vectorised (the reference of the compiled kernel).
+
+    Every rotor at the airspeed of the CoM: ``T = max(0, k_f ϖ² - k_λ ϖ (V_c + v_i - v_h0))``, ``v_i``
+    from Glauert's equation at that thrust by INFLOW_NEWTON Newton steps from the hover value; rotor
+    drag ``-|ϖ| diag(d_xy, d_xy, d_z) v`` and the thrust change at the hubs, body drag at the CoM;
+    ``P_el = P_idle + T (v_i + V_c)/η``. Returns f_B, m_B (..., 3), P_el (..., n), T, v_h0, v_i (..., n).
+    """
+    w = np.abs(np.asarray(omega, dtype=float))
+    v = np.asarray(v_r_B, dtype=float)
+    c = 1.0 / (2.0 * model.rho * model.rotor_area)
+    T0 = model.k_f * w * w
+    vh0 = np.sqrt(T0 * c)
+    Vc = -v[..., 2][..., None]
+    V2 = (v[..., 0] ** 2 + v[..., 1] ** 2)[..., None]
+    a = model.k_inflow * w
+    c0 = T0 + a * (vh0 - Vc)
+    vi = vh0.copy()
+    for _ in range(INFLOW_NEWTON):
+        u = Vc + vi
+        S = np.sqrt(V2 + u * u)
+        T = c0 - a * vi
+        pos = T > 0.0
+        g = vi * S - np.where(pos, T, 0.0) * c
+        dg = S + vi * u / np.maximum(S, 1e-12) + np.where(pos, a * c, 0.0)
+        vi = np.maximum(vi - g / np.maximum(dg, 1e-12), 0.0)
+    T = np.maximum(c0 - a * vi, 0.0)
+    A = np.array([model.d_xy, model.d_xy, model.d_z])
+    f_i = -w[..., None] * A * v[..., None, :]  # (..., n, 3)
+    f_i[..., 2] -= T - T0
+    r = np.asarray(model.rotor_positions, dtype=float)
+    f = f_i.sum(-2) - 0.5 * model.rho * model.cd_area * np.linalg.norm(v, axis=-1, keepdims=True) * v
+    m = np.cross(r, f_i).sum(-2)
+    return f, m, model.p_idle + T * (vi + Vc) / model.eta, T, vh0, vi
+
+
 def test_compiled_model_matches_numpy_model():
+    """The one implementation of the estimator's model (aerowrench.kernels.est_model), per sample in the
+    filter (model_eval) and along samples in EstimatorAeroModel, against its numpy transcription."""
     rng = np.random.default_rng(0)
-    for _ in range(50):
-        w = rng.uniform(300, 700, 4)
-        v = rng.normal(0, 5, 3)
-        f, m, P = model_eval(MODEL, w, v)
-        f2, m2 = MODEL.wrench_B(w, v)
-        np.testing.assert_allclose(f, f2, atol=1e-12)
-        np.testing.assert_allclose(m, m2, atol=1e-12)
-        np.testing.assert_allclose(P, MODEL.power_el(w, v), rtol=1e-12)
+    W = rng.uniform(300, 700, (50, 4))
+    V = rng.normal(0, 5, (50, 3))
+    fr, mr, Pr, Tr, vhr, vir = numpy_model(MODEL, W, V)
+    for k in range(50):
+        f, m, P = model_eval(MODEL, W[k], V[k])
+        np.testing.assert_allclose(f, fr[k], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(m, mr[k], rtol=0, atol=1e-12)
+        np.testing.assert_allclose(P, Pr[k], rtol=1e-12)
+    f, m = MODEL.wrench_B(W, V)
+    np.testing.assert_allclose(f, fr, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(m, mr, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(MODEL.force_B(W, V), fr, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(MODEL.power_el(W, V), Pr, rtol=1e-12)
+    np.testing.assert_allclose(MODEL.aero_power(W, V), Tr * (vir - V[:, 2:3]), rtol=1e-12)
+    T, vh0, vi, V_c = MODEL.rotor_inflow(W, V)
+    for got, ref in ((T, Tr), (vh0, vhr), (vi, vir), (V_c, -V[:, 2])):
+        np.testing.assert_allclose(got, ref, rtol=1e-12)
+    np.testing.assert_array_equal(MODEL.thrust(W, V), T)
+    # broadcasting: one airspeed for every sample, one sample, and a fitting override of k_inflow
+    np.testing.assert_allclose(MODEL.wrench_B(W, V[0])[0], numpy_model(MODEL, W, V[0])[0], rtol=0, atol=1e-12)
+    assert MODEL.power_el(W[0], V[0]).shape == (4,) and MODEL.force_B(W[0], V[0]).shape == (3,)
+    other = dataclasses.replace(MODEL, k_inflow=2.0 * MODEL.k_inflow)
+    np.testing.assert_allclose(MODEL.rotor_inflow(W, V, k_inflow=other.k_inflow)[0],
+                               numpy_model(other, W, V)[3], rtol=1e-12)
 
 
 def test_power_does_not_observe_horizontal_direction():

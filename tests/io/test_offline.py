@@ -93,3 +93,17 @@ def test_identify_writes_a_vehicle_file_that_estimate_reads(tmp_path):
     assert r.returncode == 0, r.stderr
     res = estimate_log(SAMPLE, vehicle=str(veh), figures=False)
     assert res.metrics["steady_flight_max_force_frac_weight"] < 0.05
+
+
+@needs_sample
+def test_wrong_vehicle_is_reported(tmp_path):
+    """The PX4 sample estimated with the seed preset: the thrust-model mismatch is printed."""
+    r = subprocess.run(RUN + ["estimate", str(SAMPLE), "--vehicle", "seed", "--out",
+                              str(tmp_path / "o"), "--no-figures"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "aerowrench: warning: vehicle 'seed': its thrust model gives" in r.stderr
+    import json
+
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert any("thrust model" in w for w in m["warnings"])
+    assert not m["mass_normalised"]

@@ -237,6 +237,26 @@ def test_motor_lag_closed_form(direction):
     assert frac == pytest.approx(1 - math.exp(-1), abs=1e-12), "63.2 % at t = τ"
 
 
+def test_mujoco_plant_motor_series_is_the_builtin_motor_model():
+    """One motor model for both plants: the MuJoCo plant's half-step series (kernels.motor_lag_series,
+    from the start of the control period) and the RK4 driver's step-by-step speeds agree to rounding."""
+    from aerowrench.kernels import motor_lag_series
+
+    v, dt, S = TUMBLER, 1e-3, 10
+    om0 = np.array([300.0, 650.0, 480.0, 480.0])
+    cmd = np.array([700.0, 350.0, 480.0, 470.0])  # up, down, held, a small step down
+    x0 = np.zeros(13)
+    x0[6] = 1.0
+    _, to = run_kernel(v, x0, om0, cmd, dt, S)
+    om = np.empty((2 * S + 1, 4))
+    motor_lag_series(om0, cmd, (0.5 * dt) * np.arange(2 * S + 1.0), v.tau_motor_up, v.tau_motor_down, om)
+    np.testing.assert_array_equal(om[0], om0)
+    np.testing.assert_allclose(om[2::2], to, rtol=1e-14)
+    ideal = np.empty((3, 4))
+    motor_lag_series(om0, cmd, np.array([0.0, 1e-3, 1.0]), 0.0, 0.0, ideal)
+    np.testing.assert_array_equal(ideal, np.broadcast_to(cmd, (3, 4)))
+
+
 def test_motor_command_is_clipped_to_limits():
     v = SEED
     x0, om0 = hover_state(v)

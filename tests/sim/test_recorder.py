@@ -38,3 +38,10 @@ def test_flatten_matches_the_recorder_columns():
     v = {"est_f_ext_W": np.array([1.0, 2.0, 3.0]), "det_seed": (0.1, 0.2, True)}
     assert schema.flatten(v) == {"est_f_ext_W_x": 1.0, "est_f_ext_W_y": 2.0, "est_f_ext_W_z": 3.0,
                                  "det_seed_stat": 0.1, "det_seed_threshold": 0.2, "det_seed_flag": True}
+
+
+def test_log_schema_doc_is_generated_from_the_schema():
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "log-schema.md").read_text(encoding="utf-8")
+    assert schema.markdown_table() in doc

@@ -8,11 +8,11 @@ import math
 import numpy as np
 import pytest
 
-from aerowrench.observer import ObserverConfig
 from aerowrench.control.tracking import SEED_GAINS, controller_step
 from aerowrench.control.trajectories import Helix, Hover
 from aerowrench.errors import ParameterError
 from aerowrench.estimation.wrench import make_estimator
+from aerowrench.observer import ObserverConfig
 from aerowrench.plant.disturbances import Box, Payload, PointForce, Torque
 from aerowrench.rotations import quat_to_rotmat
 from aerowrench.sensors import PERFECT, REALISTIC, Measurement

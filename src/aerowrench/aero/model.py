@@ -27,7 +27,10 @@ electrical powers (n, W), the gravity direction in the body frame ``R_WBᵀ e3``
 the world airspeed is ``R_WB v_r_B`` and the wind ``v_W - R_WB v_r_B``.
 
 The model is saved as one ``.npz`` (arrays plus a JSON header; no pickle) that
-:meth:`EstimatorAeroModel.load` reads back; evaluating it needs numpy and scipy only.
+:meth:`EstimatorAeroModel.load` reads back. It is evaluated by one compiled kernel,
+:func:`aerowrench.kernels.est_model` (numba), here (:meth:`EstimatorAeroModel._evaluate`) as in the
+online wind filter (:mod:`aerowrench.estimation.wind`); tests/estimation/test_wind_estimation.py
+checks it against a numpy transcription of the equations.
 """
 
 from __future__ import annotations
@@ -43,8 +46,8 @@ from ..errors import LogError, ParameterError
 __all__ = ["MLPAirspeed", "EstimatorAeroModel", "FORMAT", "INFLOW_NEWTON"]
 
 FORMAT = "aerowrench-aero-model-1"
-#: Newton steps of :meth:`EstimatorAeroModel.rotor_inflow` (from the hover value; converged to
-#: ~1e-10 relative in the normal working state within 6).
+#: Newton steps of the inflow solve (:meth:`EstimatorAeroModel._evaluate`, from the hover value;
+#: converged to ~1e-10 relative in the normal working state within 6).
 INFLOW_NEWTON = 8
 
 
@@ -123,81 +126,89 @@ class EstimatorAeroModel:
         """Number of rotors."""
         return int(np.asarray(self.rotor_positions).shape[0])
 
-    def rotor_inflow(self, omega: np.ndarray, v_r_B: np.ndarray, k_inflow: float | None = None):
-        """Per-rotor thrust and induced velocity in this airspeed (momentum theory, lumped at the CoM).
+    def _evaluate(self, omega: np.ndarray, v_r_B: np.ndarray, k_inflow: float | None = None):
+        """The whole model at every sample, in one compiled call (:func:`aerowrench.kernels.est_model`).
 
+        Every rotor sees the airspeed of the CoM (no ``w_B × r``). Per rotor,
         ``T = max(0, k_f ϖ² - k_λ ϖ (V_c + v_i - v_h0))`` with ``v_i`` from Glauert's equation
         ``v_i sqrt(V_xy² + (V_c + v_i)²) = T/(2ρA)`` at that thrust: ``T`` eliminated, Newton's
-        method on ``v_i`` from its hover value, :data:`INFLOW_NEWTON` steps, vectorised (every
-        rotor sees the airspeed of the CoM: no ``w_B × r``; normal working state only).
+        method on ``v_i`` from its hover value, :data:`INFLOW_NEWTON` steps (normal working state
+        only); rotor drag ``-|ϖ_i| diag(d_xy, d_xy, d_z) v_r_B`` and the thrust change ``T_i - k_f ϖ²``
+        (along ``-z_B``) at the hubs, body drag ``-½ρ C_D A ‖v_r‖ v_r`` at the CoM; electrical power
+        ``P_idle + P_a/η``, ``P_a = T (v_i + V_c)``.
 
         Parameters
         ----------
         omega : (..., n) rad/s
-        v_r_B : (..., 3) m/s, body FRD
+        v_r_B : (..., 3) m/s, body FRD (broadcast against ``omega``'s leading axes)
         k_inflow : float, optional
             Override of :attr:`k_inflow` (used while fitting).
+
+        Returns
+        -------
+        dict of arrays: ``force_B`` (..., 3) N and ``torque_B`` (..., 3) N·m (about the CoM, body
+        frame), ``power_el`` (..., n) W, ``thrust`` (..., n) N, ``v_h0`` (..., n) hover induced
+        velocity of ``k_f ϖ²`` (m/s), ``v_i`` (..., n) induced velocity (m/s), ``aero_power``
+        (..., n) W.
+        """
+        from ..kernels import est_model_batch
+
+        w = np.asarray(omega, dtype=float)
+        v = np.asarray(v_r_B, dtype=float)
+        n = w.shape[-1]
+        lead = np.broadcast_shapes(w.shape[:-1], v.shape[:-1])
+        W, V = np.empty(lead + (n,)), np.empty(lead + (3,))
+        W[...] = w
+        V[...] = v
+        W, V = W.reshape(-1, n), V.reshape(-1, 3)
+        K = W.shape[0]
+        f, m, P, rot = np.empty((K, 3)), np.empty((K, 3)), np.empty((K, n)), np.empty((K, n, 4))
+        k = self.k_inflow if k_inflow is None else k_inflow
+        est_model_batch(W, V, float(self.k_f), float(self.rho), float(self.rotor_area),
+                        np.ascontiguousarray(self.rotor_positions, dtype=float), float(self.d_xy),
+                        float(self.d_z), float(self.cd_area), float(k), float(self.eta), float(self.p_idle),
+                        INFLOW_NEWTON, f, m, P, rot)
+        rot = rot.reshape(lead + (n, 4))
+        return {"force_B": f.reshape(lead + (3,)), "torque_B": m.reshape(lead + (3,)),
+                "power_el": P.reshape(lead + (n,)), "thrust": rot[..., 0], "v_h0": rot[..., 1],
+                "v_i": rot[..., 2], "aero_power": rot[..., 3]}
+
+    def rotor_inflow(self, omega: np.ndarray, v_r_B: np.ndarray, k_inflow: float | None = None):
+        """Per-rotor thrust and induced velocity in this airspeed (momentum theory, lumped at the CoM).
+
+        See :meth:`_evaluate` for the model and the parameters.
 
         Returns
         -------
         T : (..., n) thrust (N); v_h0 : (..., n) hover induced velocity of ``k_f ϖ²`` (m/s);
         v_i : (..., n) induced velocity (m/s); V_c : (...,) axial speed (m/s, + in climb)
         """
-        k = self.k_inflow if k_inflow is None else k_inflow
-        w = np.abs(np.asarray(omega, dtype=float))
-        v = np.asarray(v_r_B, dtype=float)
-        c = 1.0 / (2.0 * self.rho * self.rotor_area)
-        T0 = self.k_f * w * w
-        vh0 = np.sqrt(T0 * c)
-        V_c = -v[..., 2]
-        Vc = V_c[..., None]
-        V2 = (v[..., 0] ** 2 + v[..., 1] ** 2)[..., None]
-        a = k * w
-        c0 = T0 + a * (vh0 - Vc)
-        vi = vh0.copy()
-        for _ in range(INFLOW_NEWTON):
-            u = Vc + vi
-            S = np.sqrt(V2 + u * u)
-            T = c0 - a * vi
-            pos = T > 0.0
-            g = vi * S - np.where(pos, T, 0.0) * c
-            dg = S + vi * u / np.maximum(S, 1e-12) + np.where(pos, a * c, 0.0)
-            vi = np.maximum(vi - g / np.maximum(dg, 1e-12), 0.0)
-        return np.maximum(c0 - a * vi, 0.0), vh0, vi, V_c
+        e = self._evaluate(omega, v_r_B, k_inflow)
+        return e["thrust"], e["v_h0"], e["v_i"], -np.asarray(v_r_B, dtype=float)[..., 2]
 
     def thrust(self, omega: np.ndarray, v_r_B: np.ndarray) -> np.ndarray:
-        """Rotor thrusts in this airspeed (..., n) N (:meth:`rotor_inflow`)."""
-        return self.rotor_inflow(omega, v_r_B)[0]
+        """Rotor thrusts in this airspeed (..., n) N (:meth:`_evaluate`)."""
+        return self._evaluate(omega, v_r_B)["thrust"]
 
     def force_B(self, omega: np.ndarray, v_r_B: np.ndarray) -> np.ndarray:
         """Aerodynamic force beyond the nominal thrust, body frame (..., 3) N."""
-        return self.wrench_B(omega, v_r_B)[0]
+        return self._evaluate(omega, v_r_B)["force_B"]
 
     def wrench_B(self, omega: np.ndarray, v_r_B: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Aerodynamic force (..., 3) N and torque about the CoM (..., 3) N·m, body frame.
 
         Rotor drag and the thrust change act at the hubs (``Σ r_i × f_i``); body drag at the CoM.
         """
-        w = np.abs(np.asarray(omega, dtype=float))
-        v = np.asarray(v_r_B, dtype=float)
-        T, vh0, vi, V_c = self.rotor_inflow(w, v)
-        A = np.array([self.d_xy, self.d_xy, self.d_z])
-        f_i = -w[..., None] * A * v[..., None, :]  # (..., n, 3)
-        f_i[..., 2] -= T - self.k_f * w * w
-        r = np.asarray(self.rotor_positions, dtype=float)
-        sp = np.linalg.norm(v, axis=-1, keepdims=True)
-        f = f_i.sum(-2) - 0.5 * self.rho * self.cd_area * sp * v
-        m = np.cross(r, f_i).sum(-2)
-        return f, m
+        e = self._evaluate(omega, v_r_B)
+        return e["force_B"], e["torque_B"]
 
     def aero_power(self, omega: np.ndarray, v_r_B: np.ndarray) -> np.ndarray:
         """Ideal aerodynamic power per rotor ``T_i (v_i + V_c)`` (..., n) W."""
-        T, vh0, vi, V_c = self.rotor_inflow(omega, v_r_B)
-        return T * (vi + V_c[..., None])
+        return self._evaluate(omega, v_r_B)["aero_power"]
 
     def power_el(self, omega: np.ndarray, v_r_B: np.ndarray) -> np.ndarray:
         """Electrical power per rotor (..., n) W: ``P_idle + P_a/η``."""
-        return self.p_idle + self.aero_power(omega, v_r_B) / self.eta
+        return self._evaluate(omega, v_r_B)["power_el"]
 
     # ------------------------------------------------------------------ airspeed from measurements
     def airspeed_from_force(self, f_ext_B, omega, power=None, sigma_f=None,

@@ -10,29 +10,25 @@ into its aerodynamic and contact parts.
 
 from __future__ import annotations
 
-from .wind import WIND_METHODS, WindEstimator, WindEstimatorParams, model_eval
-from .wrench import (
-    ESTIMATORS,
-    EstimatorGains,
-    EstimatorState,
-    WrenchEstimator,
-    estimator_update,
-    initial_state,
-    make_estimator,
-)
+import importlib
 
-__all__ = [
-    # wrench
-    "EstimatorGains",
-    "EstimatorState",
-    "initial_state",
-    "estimator_update",
-    "WrenchEstimator",
-    "ESTIMATORS",
-    "make_estimator",
-    # wind
-    "WIND_METHODS",
-    "WindEstimatorParams",
-    "WindEstimator",
-    "model_eval",
-]
+#: public name -> submodule, loaded on first use (the wind filter pulls in numba and scipy)
+_NAMES = {
+    **dict.fromkeys(("EstimatorGains", "EstimatorState", "initial_state", "estimator_update",
+                     "WrenchEstimator", "ESTIMATORS", "make_estimator"), "wrench"),
+    **dict.fromkeys(("WIND_METHODS", "WindEstimatorParams", "WindEstimator", "WindState", "WindOutput",
+                     "model_eval"), "wind"),
+}
+
+__all__ = list(_NAMES)
+
+
+def __getattr__(name: str):
+    mod = _NAMES.get(name)
+    if mod is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(f".{mod}", __name__), name)
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

@@ -28,9 +28,10 @@ Discrimination: the aerodynamic wrench is the model at the estimated airspeed; t
 estimator is given it as a known term (``model_wrench``), so its output *is* the contact
 wrench (SPEC §4, last paragraph; §6).
 
-The model evaluations run in a compiled (numba) copy of
-:meth:`aerowrench.aero.model.EstimatorAeroModel.wrench_B` / ``power_el`` (cross-checked in
-tests/estimation/test_wind_estimation.py), so a step costs microseconds.
+The filter and the model evaluations run compiled (numba: :func:`aerowrench.kernels.wind_ekf_step`
+on :func:`aerowrench.kernels.est_model`, the one implementation of the estimator's model, which
+:class:`~aerowrench.aero.model.EstimatorAeroModel` also evaluates; checked against a numpy
+transcription in tests/estimation/test_wind_estimation.py), so a step costs microseconds.
 """
 
 from __future__ import annotations
@@ -39,12 +40,12 @@ import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
-import numba as nb
 import numpy as np
 from scipy import stats
 
 from ..aero.model import INFLOW_NEWTON, EstimatorAeroModel
 from ..errors import ParameterError
+from ..kernels import est_model, wind_ekf_step, wind_prep
 from ..rotations import quat_to_rotmat
 from ..sensors import Measurement, SensorParams
 from ..vehicle import VehicleParams, rotor_wrench
@@ -54,168 +55,13 @@ __all__ = ["WIND_METHODS", "WindEstimatorParams", "WindEstimator", "WindState", 
 WIND_METHODS = ("power", "force", "mlp", "fusion")
 
 
-@nb.njit(cache=True)
-def _model(w, v, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, f, m, P):
-    """Aerodynamic force/torque (body) and electrical powers; same maths as EstimatorAeroModel."""
-    n = w.shape[0]
-    c = 1.0 / (2.0 * rho * area)
-    Vc = -v[2]
-    V2 = v[0] * v[0] + v[1] * v[1]
-    sp = math.sqrt(V2 + v[2] * v[2])
-    f[0] = -0.5 * rho * cd_area * sp * v[0]
-    f[1] = -0.5 * rho * cd_area * sp * v[1]
-    f[2] = -0.5 * rho * cd_area * sp * v[2]
-    m[0] = 0.0
-    m[1] = 0.0
-    m[2] = 0.0
-    for i in range(n):
-        wi = abs(w[i])
-        T0 = k_f * wi * wi
-        vh0 = math.sqrt(T0 * c)
-        a = k_inflow * wi
-        c0 = T0 + a * (vh0 - Vc)
-        vi = vh0
-        for _ in range(nit):
-            u = Vc + vi
-            S = math.sqrt(V2 + u * u)
-            T = c0 - a * vi
-            pos = T > 0.0
-            g = vi * S - (T if pos else 0.0) * c
-            dg = S + vi * u / max(S, 1e-12) + (a * c if pos else 0.0)
-            vi = max(vi - g / max(dg, 1e-12), 0.0)
-        T = max(c0 - a * vi, 0.0)
-        fx = -wi * d_xy * v[0]
-        fy = -wi * d_xy * v[1]
-        fz = -wi * d_z * v[2] - (T - T0)
-        f[0] += fx
-        f[1] += fy
-        f[2] += fz
-        rx, ry, rz = rpos[i, 0], rpos[i, 1], rpos[i, 2]
-        m[0] += ry * fz - rz * fy
-        m[1] += rz * fx - rx * fz
-        m[2] += rx * fy - ry * fx
-        P[i] = p_idle + T * (vi + Vc) / eta
-
-
-@nb.njit(cache=True)
-def _ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f, gate_f,
-              k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, out):
-    """Predict + update of the wind EKF; returns NIS of force and power innovations in ``out``."""
-    n = w.shape[0]
-    for i in range(3):
-        Pc[i, i] += q * dt
-    vr = np.empty(3)
-    for i in range(3):
-        vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
-    f0 = np.empty(3)
-    m0 = np.empty(3)
-    P0 = np.empty(n)
-    _model(w, vr, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, f0, m0, P0)
-    # Jacobian of (f, P) w.r.t. v_r_B by central differences, then w.r.t. w_W: dv_r/dw = -R^T
-    Jv = np.empty((3 + n, 3))
-    fp = np.empty(3)
-    fmn = np.empty(3)
-    mp = np.empty(3)
-    Pp = np.empty(n)
-    Pn = np.empty(n)
-    h = 0.05
-    for j in range(3):
-        vv = vr.copy()
-        vv[j] += h
-        _model(w, vv, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, fp, mp, Pp)
-        vv[j] -= 2 * h
-        _model(w, vv, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, fmn, mp, Pn)
-        for i in range(3):
-            Jv[i, j] = (fp[i] - fmn[i]) / (2 * h)
-        for i in range(n):
-            Jv[3 + i, j] = (Pp[i] - Pn[i]) / (2 * h)
-    H = np.zeros((3 + n, 3))
-    for i in range(3 + n):
-        for j in range(3):
-            s = 0.0
-            for k in range(3):
-                s -= Jv[i, k] * R[j, k]
-            H[i, j] = s
-    y = np.empty(3 + n)
-    Rn = np.empty(3 + n)
-    for i in range(3):
-        y[i] = fm[i] - f0[i]
-        Rn[i] = sig_f[i] ** 2 + (rel_f * abs(f0[i])) ** 2 + 1e-6
-    for i in range(n):
-        y[3 + i] = Pm[i] - P0[i]
-        Rn[3 + i] = sig_p[i] ** 2
-    # force NIS (before update)
-    Hf = H[:3]
-    Sf = Hf @ Pc @ Hf.T
-    for i in range(3):
-        Sf[i, i] += Rn[i]
-    yf = y[:3].copy()
-    nis_f = yf @ np.linalg.solve(Sf, yf)
-    out[0] = nis_f
-    # power NIS (before update)
-    Hp = H[3:]
-    Sp = Hp @ Pc @ Hp.T
-    for i in range(n):
-        Sp[i, i] += Rn[3 + i]
-    yp = y[3:].copy()
-    out[9] = yp @ np.linalg.solve(Sp, yp)
-    sel = np.zeros(3 + n, dtype=np.bool_)
-    if use_f and nis_f < gate_f:
-        sel[:3] = True
-    if use_p:
-        sel[3:] = True
-    out[1] = 0.0
-    if sel.any():
-        r = np.flatnonzero(sel)
-        Hs = H[r]
-        S = Hs @ Pc @ Hs.T
-        for a in range(r.shape[0]):
-            S[a, a] += Rn[r[a]]
-        ys = y[r]
-        K = Pc @ Hs.T @ np.linalg.inv(S)
-        x += K @ ys
-        Pc[:, :] = (np.eye(3) - K @ Hs) @ Pc
-        Pc[:, :] = 0.5 * (Pc + Pc.T)
-        out[1] = ys @ np.linalg.solve(S, ys)
-    out[2] = 1.0 if (use_f and nis_f < gate_f) else 0.0
-    # the model at the updated airspeed: the aerodynamic wrench the estimator subtracts
-    for i in range(3):
-        vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
-    _model(w, vr, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, f0, m0, P0)
-    for i in range(3):
-        out[3 + i] = R[i, 0] * f0[0] + R[i, 1] * f0[1] + R[i, 2] * f0[2]
-        out[6 + i] = m0[i]
-
-
-@nb.njit(cache=True)
-def _prep(q, w, acc, mass, k_f, Pm, rel, abs_, model_W, R, fm, sig_p):
-    """Attitude matrix, instantaneous external force ``m a_B - f_B`` and power sigmas, compiled."""
-    qw, qx, qy, qz = q[0], q[1], q[2], q[3]
-    R[0, 0] = 1 - 2 * (qy * qy + qz * qz)
-    R[0, 1] = 2 * (qx * qy - qw * qz)
-    R[0, 2] = 2 * (qx * qz + qw * qy)
-    R[1, 0] = 2 * (qx * qy + qw * qz)
-    R[1, 1] = 1 - 2 * (qx * qx + qz * qz)
-    R[1, 2] = 2 * (qy * qz - qw * qx)
-    R[2, 0] = 2 * (qx * qz - qw * qy)
-    R[2, 1] = 2 * (qy * qz + qw * qx)
-    R[2, 2] = 1 - 2 * (qx * qx + qy * qy)
-    T = 0.0
-    for i in range(w.shape[0]):
-        T += k_f * w[i] * w[i]
-        sig_p[i] = math.sqrt((rel * Pm[i]) ** 2 + abs_ * abs_ + model_W * model_W)
-    fm[0] = mass * acc[0]
-    fm[1] = mass * acc[1]
-    fm[2] = mass * acc[2] + T
-
-
 def model_eval(model: EstimatorAeroModel, omega, v_r_B):
     """Compiled model: ``(f_B (3,), m_B (3,), P_el (n,))`` at one sample (tests compare it with numpy)."""
     n = model.n_rotors
     f, m, P = np.empty(3), np.empty(3), np.empty(n)
-    _model(np.asarray(omega, float), np.asarray(v_r_B, float), model.k_f, model.rho, model.rotor_area,
-           np.ascontiguousarray(model.rotor_positions, float), model.d_xy, model.d_z, model.cd_area,
-           model.k_inflow, model.eta, model.p_idle, INFLOW_NEWTON, f, m, P)
+    est_model(np.asarray(omega, float), np.asarray(v_r_B, float), model.k_f, model.rho, model.rotor_area,
+              np.ascontiguousarray(model.rotor_positions, float), model.d_xy, model.d_z, model.cd_area,
+              model.k_inflow, model.eta, model.p_idle, INFLOW_NEWTON, f, m, P, None)
     return f, m, P
 
 
@@ -365,8 +211,8 @@ class WindEstimator:
         P0 = np.eye(3) * self.params.sigma_p0**2
         return WindState(np.zeros(3), P0, float(self.vehicle.n_rotors), False)
 
-    def step(self, state: WindState, meas: Measurement, dt: float,
-             contact: bool) -> tuple[WindState, WindOutput]:
+    def step(self, state: WindState, meas: Measurement, dt: float, contact: bool,
+             use_force: bool = True, use_power: bool = True) -> tuple[WindState, WindOutput]:
         """One sample: returns the new state and its :class:`WindOutput`.
 
         Parameters
@@ -376,8 +222,14 @@ class WindEstimator:
         dt : float, s since the previous sample
         contact : bool, a contact was flagged on the previous sample (the force is then not used
             and the wind is held nearly steady)
+        use_force, use_power : bool
+            False where the sample's accelerometer / power reading was rejected: that measurement
+            is left out (with neither, the filter only predicts and its covariance grows).
         """
         p = self.params
+        if p.method == "mlp" and not (use_force and use_power):
+            f_a, m_a = self._model_wrench(meas, state.x)
+            return state, WindOutput(state.x.copy(), f_a, m_a, 0.0, False)
         if p.method == "mlp":
             R = quat_to_rotmat(meas.q_WB)
             if meas.power is None:
@@ -391,21 +243,21 @@ class WindEstimator:
             new = WindState(x, state.P, state.nis_power_avg, True)
             f_a, m_a = self._model_wrench(meas, x)
             return new, WindOutput(x.copy(), f_a, m_a, 0.0, False)
-        use_p = p.method in ("power", "fusion") and meas.power is not None
-        use_f = p.method in ("force", "fusion") and not contact
+        use_p = use_power and p.method in ("power", "fusion") and meas.power is not None
+        use_f = use_force and p.method in ("force", "fusion") and not contact
         Pm = self._zeros_n if meas.power is None else np.asarray(meas.power, float)
         w = np.asarray(meas.omega, float)
         R, fm, sig_p, out = self._R, self._fm, self._sigp, self._out
         sp = self._sensors
-        _prep(np.asarray(meas.q_WB, float), w, np.asarray(meas.acc_B, float), self.vehicle.mass,
-              self.vehicle.k_f, Pm, sp.power_noise_rel, sp.power_noise_abs, p.power_model_W, R, fm, sig_p)
+        wind_prep(np.asarray(meas.q_WB, float), w, np.asarray(meas.acc_B, float), self.vehicle.mass,
+                  self.vehicle.k_f, Pm, sp.power_noise_rel, sp.power_noise_abs, p.power_model_W, R, fm, sig_p)
         mo = self.model
         q = p.q_wind * (p.q_contact_factor if contact else 1.0)
         x, P = state.x.copy(), state.P.copy()  # the kernel updates in place
-        _ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, use_f, sig_p,
-                  self.sig_f, p.model_rel_force, self.gate if p.method == "fusion" else np.inf,
-                  mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
-                  mo.eta, mo.p_idle, INFLOW_NEWTON, out)
+        wind_ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, use_f, sig_p,
+                      self.sig_f, p.model_rel_force, self.gate if p.method == "fusion" else np.inf,
+                      mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
+                      mo.eta, mo.p_idle, INFLOW_NEWTON, out)
         nis_p = state.nis_power_avg
         if use_p:
             nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)

@@ -109,9 +109,49 @@ def run_observer(log, observer: Observer) -> pd.DataFrame:
         out[k] = [row[c] for c in cols]
     df = pd.DataFrame(out, columns=cols)
     for c in cols:
-        if c.endswith("_flag"):
+        if c.endswith("_flag") or c == "est_valid":
             df[c] = df[c].astype(bool)
     return df
+
+
+#: A vehicle whose thrust model gives more than this factor (or less than its inverse) of the thrust
+#: the accelerometer shows in the log's flight is reported: wrong vehicle, or wrong units.
+THRUST_MISMATCH_FACTOR = 1.3
+#: Shorter logs (s) are estimated, with a warning that the noise calibration rests on little data.
+MIN_CALIBRATION_S = 5.0
+
+
+def vehicle_warnings(log, vehicle: VehicleParams) -> list[str]:
+    """What a user must hear about a log and the vehicle it is estimated with (printed by ``estimate``).
+
+    - the vehicle's thrust model against the log's own accelerometer: in flight (rotors above half
+      their largest speed, specific force within 30 % of g) the rotor thrust per unit mass
+      ``Σ k_f ϖ²/m`` should equal the accelerometer's ``|a_z|``; a median ratio beyond
+      :data:`THRUST_MISMATCH_FACTOR` means a wrong vehicle file or wrong rotor-speed units;
+    - a log shorter than :data:`MIN_CALIBRATION_S`, on which the noise calibration rests on little data.
+    """
+    out = []
+    dur = float(log.t[-1] - log.t[0]) if len(log) > 1 else 0.0
+    if dur < MIN_CALIBRATION_S:
+        out.append(f"the log lasts {dur:.2f} s: the detectors' noise calibration rests on little data "
+                   f"(at least {MIN_CALIBRATION_S:g} s recommended)")
+    if log.omega is None:
+        return out
+    with np.errstate(over="ignore", invalid="ignore"):
+        om = np.asarray(log.omega, dtype=float)
+        T = vehicle.k_f * np.sum(om * om, axis=1) / vehicle.mass
+        az = np.abs(np.asarray(log.acc_B, dtype=float)[:, 2])
+        g = vehicle.g
+        fly = np.isfinite(T) & np.isfinite(az) & (np.abs(az - g) < 0.3 * g)
+        top = np.nanmax(np.where(np.isfinite(om), om, np.nan)) if np.isfinite(om).any() else 0.0
+        fly &= np.all(om > 0.5 * top, axis=1) if top > 0 else False
+    if fly.sum() >= 50:
+        r = float(np.median(T[fly] / az[fly]))
+        if not (1.0 / THRUST_MISMATCH_FACTOR <= r <= THRUST_MISMATCH_FACTOR):
+            out.append(f"vehicle {vehicle.name!r}: its thrust model gives {r:.3g}× the thrust the log's "
+                       "accelerometer shows in flight: a wrong vehicle file or wrong rotor-speed units "
+                       "(identify the vehicle from this log with 'aerowrench identify')")
+    return out
 
 
 @dataclass
@@ -130,6 +170,11 @@ class OfflineResult:
                f"RMS {m['steady_flight_rms_force_frac_weight']:.3f}",
                f"  on the ground (idle): upward force {m['ground_idle_force_frac_weight']:.3f} of the weight",
                f"  contact flagged on {m['contact_fraction']:.1%} of samples"]
+        dropped = {k: v for k, v in (m.get("dropped_samples") or {}).items() if v}
+        if dropped:
+            out.append("  dropped samples (not finite, implausible or a jump no vehicle makes): "
+                       + ", ".join(f"{k} {v}" for k, v in dropped.items())
+                       + f"; estimate invalid on {m['invalid_samples']} samples")
         if m.get("wind_median_speed_m_s") is not None:
             out.append(f"  wind: median {m['wind_median_speed_m_s']:.2f} m/s, max "
                        f"{m['wind_max_speed_m_s']:.2f} m/s")
@@ -144,6 +189,10 @@ class OfflineResult:
                            f"{tr['ours_t_s']:.2f} s ({tr['delay_s']:+.2f} s)")
         out.append(f"  wrote {', '.join(str(p) for p in self.files.values())}" if self.files else "")
         return [x for x in out if x]
+
+    @property
+    def warnings(self) -> list[str]:
+        return list(self.metrics.get("warnings", []))
 
 
 def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: ObserverConfig | None = None,
@@ -172,6 +221,7 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
                        f"{veh.n_rotors}")
     obs = make_observer(log, veh, observer)
     est = run_observer(log, obs)
+    warnings = list(log.meta.get("warnings", [])) + vehicle_warnings(log, veh)
     F = est[["est_f_ext_W_x", "est_f_ext_W_y", "est_f_ext_W_z"]].to_numpy()
     contact = est["det_contact_flag" if "det_contact_flag" in est else "det_chi2_flag"].to_numpy()
     t = log.t
@@ -190,7 +240,7 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
     metrics = {
         "source": str(path), "samples": int(len(t)), "duration_s": float(t[-1] - t[0]),
         "estimator": obs.config.estimator, "vehicle": veh.name,
-        "mass_normalised": bool(info.get("mass_normalised", False)),
+        "mass_normalised": bool(info.get("mass_normalised", False)) and vehicle is None,
         "observer": obs.describe(),
         "sensor_noise": None if noise is None else {
             "name": noise.name, "accel_std_m_s2": noise.accel_noise_density / math.sqrt(dt),
@@ -198,6 +248,8 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
         "chi2_threshold": obs.chi2_threshold, "false_alarm_rate_per_s": obs.config.false_alarm_rate,
         "min_force_N": obs.min_force, "min_torque_Nm": obs.min_torque,
         "contact_fraction": float(contact.mean()), "landed_fraction": float(landed.mean()),
+        **obs.stats(),
+        "warnings": warnings,
     }
     # steady flight: more than 1 s from any of our contact transitions, not in contact
     r, f = edges(contact)
@@ -210,8 +262,11 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
     metrics["steady_flight_max_force_frac_weight"] = float(fn[steady].max()) if steady.any() else math.nan
     metrics["steady_flight_rms_force_frac_weight"] = (float(np.sqrt(np.mean(fn[steady] ** 2)))
                                                       if steady.any() else math.nan)
-    om2 = (log.omega ** 2).sum(1) if log.omega is not None else np.zeros(len(t))
-    idle = om2 <= 0.05 * np.max(om2) if np.max(om2) > 0 else np.ones(len(t), bool)
+    with np.errstate(over="ignore", invalid="ignore"):
+        om2 = (log.omega ** 2).sum(1) if log.omega is not None else np.zeros(len(t))
+    om2 = np.where(np.isfinite(om2), om2, np.nan)
+    top = np.nanmax(om2) if np.isfinite(om2).any() else 0.0
+    idle = om2 <= 0.05 * top if top > 0 else np.ones(len(t), bool)
     idle &= ~near
     metrics["ground_idle_force_frac_weight"] = float(np.median(-F[idle, 2]) / W) if idle.any() else math.nan
     metrics["ground_idle_contact_fraction"] = float(contact[idle].mean()) if idle.any() else math.nan

@@ -42,10 +42,11 @@ The model (:func:`build_mjcf`), generated from :class:`VehicleParams`:
 
 Rotor speeds follow the built-in plant's first-order motor model in closed
 form (time constant ``τ_up`` when speeding up, ``τ_down`` when slowing, the
-command held over the control period). Over each physics step the actuator
-control is the step's Simpson average of ``k_f ϖ(t)²`` (ϖ at the start, the
-middle and the end of the step: what the built-in RK4 samples), so both
-plants see the same rotor impulse per step.
+command held over the control period), evaluated by the same compiled kernel
+(:func:`aerowrench.kernels.motor_lag`) at every half step of the period. Over
+each physics step the actuator control is the step's Simpson average of
+``k_f ϖ(t)²`` (ϖ at the start, the middle and the end of the step: what the
+built-in RK4 samples), so both plants see the same rotor impulse per step.
 
 Ground truth, in the project's frames: external wrench = the harness's
 disturbances + MuJoCo contacts (:func:`mujoco.mj_contactForce` on every
@@ -65,6 +66,7 @@ import numpy as np
 
 from ..contact.localisation import Hull, VehicleGeometry
 from ..errors import ParameterError
+from ..kernels import motor_lag_series, quat_mul_nb, quat_to_rotmat_nb
 from ..vehicle import VehicleParams
 from .base import PlantTruth
 
@@ -403,15 +405,6 @@ def build_mjcf(params: VehicleParams, dt: float = 1e-3, world: World | None = No
 # --------------------------------------------------------------------------- plant
 
 
-def _rotmat(q) -> np.ndarray:
-    w, x, y, z = q
-    return np.array([
-        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-    ])
-
-
 @dataclass
 class _Contact:
     f_W: np.ndarray = field(default_factory=lambda: np.zeros(3))
@@ -524,7 +517,7 @@ class MujocoPlant:
         d.qvel[3:6] = ned_to_mj(x0[10:13])
         if self.world.cable is not None:
             cb = self.world.cable
-            attach_W = x0[0:3] + _rotmat(q) @ np.asarray(cb.attach_B)
+            attach_W = x0[0:3] + quat_to_rotmat_nb(q) @ np.asarray(cb.attach_B)
             d.qpos[self._pq:self._pq + 3] = ned_to_mj(attach_W + cb.initial_offset_W())
             d.qpos[self._pq + 3:self._pq + 7] = (1.0, 0.0, 0.0, 0.0)
             d.qvel[self._pv:self._pv + 6] = 0.0
@@ -580,7 +573,7 @@ class MujocoPlant:
             a = helper.aero_truth(x, omega, wind_W)
             helper.v_induced[0] = a["v_induced"]  # warm start of the next Newton solve
             self._aero_info = a
-            return _rotmat(x[6:10]).T @ a["f_aero_W"], a["m_aero_B"]
+            return quat_to_rotmat_nb(x[6:10]).T @ a["f_aero_W"], a["m_aero_B"]
 
         return fn, helper
 
@@ -601,17 +594,13 @@ class MujocoPlant:
         a = 0.25 * dt * float(np.linalg.norm(w))  # half the rotation angle of half a step
         if a > 0:
             e = np.concatenate([[math.cos(a)], math.sin(a) * w / np.linalg.norm(w)])
-            q = x[6:10]
-            x[6:10] = [q[0] * e[0] - q[1] * e[1] - q[2] * e[2] - q[3] * e[3],
-                       q[0] * e[1] + q[1] * e[0] + q[2] * e[3] - q[3] * e[2],
-                       q[0] * e[2] - q[1] * e[3] + q[2] * e[0] + q[3] * e[1],
-                       q[0] * e[3] + q[1] * e[2] - q[2] * e[1] + q[3] * e[0]]
+            x[6:10] = quat_mul_nb(x[6:10], e)
         x[0:3] += 0.5 * dt * x[3:6]
         return x
 
     def _external(self, x, F_W, F_B, P_B, M_B, omega, wind_W):
         """Applied (non-contact) external wrench now: disturbances + aero; (f_W, m_B, f_aero_W, m_aero_B)."""
-        R = _rotmat(x[6:10])
+        R = quat_to_rotmat_nb(x[6:10])
         if F_W.shape[0]:
             F_in_B = F_W @ R + F_B
             f_W = F_W.sum(0) + R @ F_B.sum(0)
@@ -765,12 +754,10 @@ class MujocoPlant:
         P_B = np.asarray(P_B, dtype=float)
         S = F_W.shape[0]
         cmd = np.clip(np.asarray(omega_cmd, dtype=float).reshape(-1), p.omega_min, p.omega_max)
-        om0 = self.omega
-        tau = np.where(cmd > om0, p.tau_motor_up, p.tau_motor_down)
-        s = (0.5 * dt) * np.arange(2 * S + 1)[:, None]
-        with np.errstate(divide="ignore", over="ignore"):
-            decay = np.where(tau > 0, np.exp(-s / np.where(tau > 0, tau, 1.0)), 0.0)
-        om = cmd + (om0 - cmd) * decay  # (2S+1, n) at half steps
+        om = np.empty((2 * S + 1, cmd.shape[0]))  # at half steps
+        half_steps = (0.5 * dt) * np.arange(2 * S + 1.0)
+        motor_lag_series(np.ascontiguousarray(self.omega, dtype=float), cmd, half_steps, p.tau_motor_up,
+                         p.tau_motor_down, om)
         Tq = self._kf * om * om
         ctrl = (Tq[0:-1:2] + 4.0 * Tq[1::2] + Tq[2::2]) / 6.0  # Simpson average per step (S, n)
         active = bool(np.any(F_W) or np.any(F_B) or np.any(M_B)) or self._aero_fn is not None

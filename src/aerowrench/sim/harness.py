@@ -27,7 +27,7 @@ from ..errors import ParameterError
 from ..observer import Observer, ObserverConfig
 from ..plant.disturbances import DisturbanceSet
 from ..plant.dynamics import RigidBodyPlant, hover_state
-from ..sensors import REALISTIC, SensorModel, SensorParams
+from ..sensors import REALISTIC, SensorFault, SensorModel, SensorParams, apply_faults
 from ..vehicle import VehicleParams
 from . import schema
 
@@ -57,6 +57,9 @@ class SimConfig:
         Start position (m, NED); None starts on the reference.
     log_physics : bool
         Also keep the truth at every physics step (``SimResult.physics``).
+    faults : tuple of SensorFault
+        Sensor faults injected into the measurements (NaN, dropout, spike, stuck); the observer's
+        validity layer sees them as a real vehicle's would.
     """
 
     duration: float = 20.0
@@ -68,6 +71,7 @@ class SimConfig:
     seed: int = 0
     initial_position: tuple[float, float, float] | None = None
     log_physics: bool = False
+    faults: tuple = ()
 
     def __post_init__(self):
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -82,6 +86,8 @@ class SimConfig:
         if abs(ratio - round(ratio)) > 1e-6:
             raise ParameterError("SimConfig.dt_control",
                                  f"must be an integer multiple of dt_physics ({self.dt_physics})")
+        if not all(isinstance(f, SensorFault) for f in self.faults):
+            raise ParameterError("SimConfig.faults", "must be SensorFault objects")
         if not isinstance(self.observer, ObserverConfig):
             raise ParameterError("SimConfig.observer", "must be an ObserverConfig")
         self.controller_gains.check_rate(self.dt_control)
@@ -224,6 +230,8 @@ def simulate(
     contact_on = (np.abs(F_W[:, :, is_contact]).sum((2, 3)) + np.abs(F_B[:, :, is_contact]).sum((2, 3))
                   + np.abs(M_c).sum(2)) > 0
     any_dist |= np.abs(W).sum(2) > 0
+    z3 = np.zeros(3)
+    stuck: dict = {}
     report_every = max(1, K // 100)
     wall0 = time.perf_counter()
     for k in range(K):
@@ -232,8 +240,13 @@ def simulate(
                                               **wind_now(k))
         x = tr.x
         meas = sensors.measure(t, dtc, x[0:3], x[3:6], x[6:10], x[10:13], tr.acc_B, tr.omega, tr.power)
+        if cfg.faults:
+            meas = apply_faults(meas, cfg.faults, dtc, stuck)
         est = observer.step(meas, dtc)
-        T, m_cmd, om_cmd = ctrl((ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]), meas, est.f_ext_W, est.m_ext_B)
+        # the controller flies on the observer's accepted measurements, and compensates only a valid estimate
+        f_comp, m_comp = (est.f_ext_W, est.m_ext_B) if est.valid else (z3, z3)
+        T, m_cmd, om_cmd = ctrl((ref_p[k], ref_v[k], ref_a[k], ref_yaw[k]), observer.held_measurement,
+                                f_comp, m_comp)
         row = _truth_row(tr, W[k, 0], contact_on[k, 0], any_dist[k, 0], has_power)
         if localise:
             c_true = tr.contact_point_B
@@ -244,7 +257,8 @@ def simulate(
             row["true_contact_point_B"] = np.full(3, np.nan) if c_true is None else c_true
         row.update(t=t, ref_p_W=ref_p[k], ref_v_W=ref_v[k], ref_a_W=ref_a[k], ref_yaw=ref_yaw[k],
                    meas_acc_B=meas.acc_B, meas_gyro_B=meas.gyro_B, meas_omega=meas.omega, meas_p_W=meas.p_W,
-                   meas_v_W=meas.v_W, meas_q_WB=meas.q_WB, cmd_thrust=T, cmd_m_B=m_cmd, cmd_omega=om_cmd)
+                   meas_v_W=meas.v_W, meas_q_WB=meas.q_WB, cmd_thrust=T, cmd_m_B=m_cmd, cmd_omega=om_cmd,
+                   cmd_compensating=est.valid)
         if has_power:
             row["meas_power"] = meas.power
         row.update(est.values())
@@ -278,6 +292,7 @@ def simulate(
         "observer_config": ocfg if ocfg.noise is not None else ocfg.updated(noise=_noise_spec(cfg.sensors)),
     }
     metrics = compute_metrics(log, cfg, info)
+    metrics.update(observer.stats())
     if localise:
         from ..contact.localisation import localisation_metrics
 

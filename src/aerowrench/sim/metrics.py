@@ -3,7 +3,7 @@
 Settling window: wrench errors are taken over samples at least
 ``settle_s = 3/min(K)`` after every start or end of a disturbance (the
 estimator's own lag is excluded; its rise time is reported separately).
-Detection: the detectors of this issue flag any external wrench; latency is
+Detection: without an aerodynamic model the detectors flag any external wrench; latency is
 measured from each contact onset (``true_contact`` rising edge), false alarms
 are flags raised while no external wrench acts at all (``true_disturbed``
 false) outside ``5/min(K)`` after a disturbance ends (the estimate still

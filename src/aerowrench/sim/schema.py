@@ -64,6 +64,8 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
     ("cmd_thrust", (), "N", "commanded collective thrust"),
     ("cmd_m_B", XYZ, "N·m", "commanded body torque (before allocation)"),
     ("cmd_omega", "rotors", "rad/s", "rotor speed commands after allocation and saturation"),
+    ("cmd_compensating", (), "bool", "the controller was given the estimated wrench to compensate (False "
+     "while the estimate is invalid: it then flies without compensation)"),
     ("est_f_ext_W", XYZ, "N", "estimated external force, world frame"),
     ("est_m_ext_B", XYZ, "N·m", "estimated external torque, body frame"),
     ("est_wind_W", XYZ, "m/s", "estimated wind, world NED (wind-estimation runs only)"),
@@ -73,6 +75,8 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
     ("est_f_contact_W", XYZ, "N", "estimated contact force: the external force less the aerodynamic model"),
     ("est_m_contact_B", XYZ, "N·m", "estimated contact torque: the external torque less the aerodynamic "
      "model"),
+    ("est_valid", (), "bool", "the estimate rests on fresh measurements: every channel the observer uses "
+     "had a sample accepted by the validity layer within its gap (detectors are off while False)"),
     ("est_contact_point_B", XYZ, "m", "estimated contact point on the hull, body FRD (particle-filter "
      "mean; NaN while no contact is flagged; localisation runs only)"),
     ("est_contact_point_std_B", XYZ, "m", "standard deviation of the contact point estimate per body axis "

@@ -1,0 +1,618 @@
+"""Compiled (numba) kernels: every hot loop of the plants and of the estimator, in one file.
+
+Why one file: numba's on-disk cache (``cache=True``) is checked against the source file of
+each kernel only. A cached kernel that calls a kernel defined in *another* file keeps the
+callee it was compiled with after that file changes (numba does not track the dependency),
+so every kernel here that calls another has it beside it, in this file. The modules that
+own the physics keep their Python API and documentation and call these:
+:mod:`aerowrench.plant.dynamics` (the built-in plant), :mod:`aerowrench.plant.mujoco`
+(its motor model and attitude matrix), :mod:`aerowrench.aero.model` (the estimator's
+aerodynamic model) and :mod:`aerowrench.estimation.wind` (the wind filter).
+
+Each piece of physics is written once:
+
+- :func:`quat_to_rotmat9` -- ``R_WB`` of the unit quaternion ``q_WB`` (w, x, y, z), as
+  9 scalars (:func:`quat_to_rotmat_into`, :func:`quat_to_rotmat_nb`: into / as a (3, 3)
+  array). The readable numpy reference is :func:`aerowrench.rotations.quat_to_rotmat`;
+  tests/test_rotations.py checks that both give the same matrix to the last bit (and
+  :func:`quat_mul_nb` the same product as :func:`aerowrench.rotations.quat_mul`);
+- :func:`motor_lag` -- the plants' first-order motor model in closed form,
+  ``ϖ(s) = c + (ϖ₀ - c) exp(-s/τ)`` (τ_up speeding up, τ_down slowing, τ <= 0 ideal), used by
+  the RK4 driver (at the middle and the end of each step) and, through
+  :func:`motor_lag_series` (at every half step of a control period), by the MuJoCo plant;
+- the built-in plant (SPEC §2, §5; module doc of :mod:`aerowrench.plant.dynamics`): the
+  rigid-body derivative :func:`rigid_body_deriv`, the per-rotor inflow solve
+  :func:`plant_rotor_inflow` (the plant's blade-element/momentum model at each hub), the
+  aerodynamic wrench :func:`plant_aero_wrench`, and the one RK4 driver :func:`rk4_integrate`
+  (with or without aerodynamics);
+- the estimator's aerodynamic model (:class:`aerowrench.aero.model.EstimatorAeroModel`: lumped
+  at the CoM, fitted, deliberately a different model from the plant's): its inflow solve
+  :func:`est_rotor_inflow`, the wrench and electrical power of one sample :func:`est_model`
+  (and along samples, :func:`est_model_batch`), and the wind filter's steps
+  :func:`wind_prep` / :func:`wind_ekf_step` (:mod:`aerowrench.estimation.wind`).
+
+The numpy references the tests compare these with: ``quat_to_rotmat`` (rotations),
+``state_derivative`` (plant.dynamics, solved by scipy in tests/plant/test_dynamics.py),
+:func:`aerowrench.aero.rotor.thrust_with_inflow` (the plant's rotor model with its own
+solver, tests/plant/test_aero_plant.py) and a numpy transcription of the estimator's model
+(tests/estimation/test_wind_estimation.py).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba as nb
+import numpy as np
+
+__all__ = [
+    "quat_to_rotmat9",
+    "quat_to_rotmat_into",
+    "quat_to_rotmat_nb",
+    "quat_mul_nb",
+    "motor_lag",
+    "motor_lag_series",
+    "rigid_body_deriv",
+    "plant_rotor_inflow",
+    "plant_aero_wrench",
+    "plant_aero_truth_batch",
+    "rk4_integrate",
+    "est_rotor_inflow",
+    "est_model",
+    "est_model_batch",
+    "wind_prep",
+    "wind_ekf_step",
+]
+
+
+# =========================================================================== shared helpers
+
+
+@nb.njit(cache=True, inline="always")
+def quat_to_rotmat9(qw, qx, qy, qz):
+    """``R_WB`` of the unit quaternion ``(qw, qx, qy, qz)``, row by row: ``(r00, r01, ..., r22)``."""
+    return (1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy - qw * qz), 2 * (qx * qz + qw * qy),
+            2 * (qx * qy + qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz - qw * qx),
+            2 * (qx * qz - qw * qy), 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy))
+
+
+@nb.njit(cache=True)
+def quat_to_rotmat_into(q, R):
+    """Write ``R_WB`` (3, 3) of ``q`` (4,) (w, x, y, z) into ``R``."""
+    (R[0, 0], R[0, 1], R[0, 2], R[1, 0], R[1, 1], R[1, 2], R[2, 0], R[2, 1],
+     R[2, 2]) = quat_to_rotmat9(q[0], q[1], q[2], q[3])
+
+
+@nb.njit(cache=True)
+def quat_to_rotmat_nb(q):
+    """``R_WB`` (3, 3) of one quaternion ``q`` (4,) (w, x, y, z): a new array."""
+    R = np.empty((3, 3))
+    quat_to_rotmat_into(q, R)
+    return R
+
+
+@nb.njit(cache=True)
+def quat_mul_nb(p, q):
+    """Hamilton product ``p ⊗ q`` (4,) of two quaternions (4,) (w, x, y, z): a new array.
+
+    The numpy reference is :func:`aerowrench.rotations.quat_mul` (tests/test_rotations.py
+    checks they agree to the last bit).
+    """
+    out = np.empty(4)
+    out[0] = p[0] * q[0] - p[1] * q[1] - p[2] * q[2] - p[3] * q[3]
+    out[1] = p[0] * q[1] + p[1] * q[0] + p[2] * q[3] - p[3] * q[2]
+    out[2] = p[0] * q[2] - p[1] * q[3] + p[2] * q[0] + p[3] * q[1]
+    out[3] = p[0] * q[3] + p[1] * q[2] - p[2] * q[1] + p[3] * q[0]
+    return out
+
+
+@nb.njit(cache=True)
+def motor_lag(om0, cmd, s, tau_up, tau_dn, out):
+    """Rotor speeds ``out`` (n,) a time ``s`` after ``om0`` (n,) with the command ``cmd`` (n,) held."""
+    for i in range(om0.shape[0]):
+        tau = tau_up if cmd[i] > om0[i] else tau_dn
+        if tau <= 0.0:
+            out[i] = cmd[i]
+        else:
+            out[i] = cmd[i] + (om0[i] - cmd[i]) * math.exp(-s / tau)
+
+
+@nb.njit(cache=True)
+def motor_lag_series(om0, cmd, s, tau_up, tau_dn, out):
+    """Rotor speeds ``out`` (K, n) at the times ``s`` (K,) after ``om0`` (n,): :func:`motor_lag` at each."""
+    for k in range(s.shape[0]):
+        motor_lag(om0, cmd, s[k], tau_up, tau_dn, out[k])
+
+
+# =========================================================================== built-in plant
+
+
+@nb.njit(cache=True, fastmath=False)
+def rigid_body_deriv(x, om, mass, g, J, Jinv, kf, km, rpos, spin, Fw, Fb, Pb, Mb, out):
+    """Derivative ``out`` (13,) of the state ``x`` (13,) at rotor speeds ``om`` (n,) (SPEC §2, eq. 1-3).
+
+    Nominal rotors (``T = k_f ϖ²`` along ``-z_B`` at the hubs, ``Q = s_i k_m ϖ²``) and the external
+    wrench of world forces ``Fw`` and body forces ``Fb`` (D, 3) at ``Pb`` (D, 3) plus the torque ``Mb``.
+    """
+    qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+    wx, wy, wz = x[10], x[11], x[12]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotmat9(qw, qx, qy, qz)
+    T = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(om.shape[0]):
+        w2 = om[i] * om[i]
+        Ti = kf * w2
+        T += Ti
+        mx += -rpos[i, 1] * Ti
+        my += rpos[i, 0] * Ti
+        mz += spin[i] * km * w2
+    # external wrench
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    for d in range(Pb.shape[0]):
+        a0, a1, a2 = Fw[d, 0], Fw[d, 1], Fw[d, 2]
+        b0, b1, b2 = Fb[d, 0], Fb[d, 1], Fb[d, 2]
+        fx += a0 + r00 * b0 + r01 * b1 + r02 * b2
+        fy += a1 + r10 * b0 + r11 * b1 + r12 * b2
+        fz += a2 + r20 * b0 + r21 * b1 + r22 * b2
+        c0 = r00 * a0 + r10 * a1 + r20 * a2 + b0
+        c1 = r01 * a0 + r11 * a1 + r21 * a2 + b1
+        c2 = r02 * a0 + r12 * a1 + r22 * a2 + b2
+        p0, p1, p2 = Pb[d, 0], Pb[d, 1], Pb[d, 2]
+        mx += p1 * c2 - p2 * c1
+        my += p2 * c0 - p0 * c2
+        mz += p0 * c1 - p1 * c0
+    mx += Mb[0]
+    my += Mb[1]
+    mz += Mb[2]
+    out[0] = x[3]
+    out[1] = x[4]
+    out[2] = x[5]
+    out[3] = (-r02 * T + fx) / mass
+    out[4] = (-r12 * T + fy) / mass
+    out[5] = (-r22 * T + fz) / mass + g
+    out[6] = 0.5 * (-qx * wx - qy * wy - qz * wz)
+    out[7] = 0.5 * (qw * wx + qy * wz - qz * wy)
+    out[8] = 0.5 * (qw * wy - qx * wz + qz * wx)
+    out[9] = 0.5 * (qw * wz + qx * wy - qy * wx)
+    hx = J[0, 0] * wx + J[0, 1] * wy + J[0, 2] * wz
+    hy = J[1, 0] * wx + J[1, 1] * wy + J[1, 2] * wz
+    hz = J[2, 0] * wx + J[2, 1] * wy + J[2, 2] * wz
+    tx = mx - (wy * hz - wz * hy)
+    ty = my - (wz * hx - wx * hz)
+    tz = mz - (wx * hy - wy * hx)
+    out[10] = Jinv[0, 0] * tx + Jinv[0, 1] * ty + Jinv[0, 2] * tz
+    out[11] = Jinv[1, 0] * tx + Jinv[1, 1] * ty + Jinv[1, 2] * tz
+    out[12] = Jinv[2, 0] * tx + Jinv[2, 1] * ty + Jinv[2, 2] * tz
+
+
+@nb.njit(cache=True, inline="always")
+def _plant_inflow_residual(v, V_c, V_xy, c0, a, inv_2rhoA):
+    """``g(v) = v·sqrt(V_xy² + (V_c + v)²) - max(T(v), 0)/(2ρA)``, ``T(v) = c0 - a v``, and ``dg/dv``."""
+    u = V_c + v
+    S = math.sqrt(V_xy * V_xy + u * u)
+    T = c0 - a * v
+    dg = S + (v * u / S if S > 0.0 else 0.0)
+    if T > 0.0:
+        return v * S - T * inv_2rhoA, dg + a * inv_2rhoA
+    return v * S, dg
+
+
+@nb.njit(cache=True, inline="always")
+def plant_rotor_inflow(om, V_c, V_xy, v0, k_f, k_inflow, inv_2rhoA, max_iter):
+    """The plant's thrust (N) and induced velocity (m/s) of one rotor at speed ``om`` (rad/s).
+
+    ``v0`` is the starting induced velocity (a previous solution; <= 0: the hover value).
+    Newton's method on ``g(v)`` (:func:`_plant_inflow_residual`), safeguarded by bisection in a
+    bracket, stopping when ``|g| <= 1e-13 v_h0²`` (about 1e-13 relative in ``v``) or after
+    ``max_iter`` steps. The bracket keeps the flow through the disc downward, ``V_c + v >= 0``
+    (there ``g`` is increasing and convex, so the root is unique and Newton converges from any
+    start): the normal working state, continued smoothly into the vortex-ring state. Only where
+    that has no root (fast descent with edgewise speed) the bracket is ``[0, -V_c]``.
+    """
+    w = abs(om)
+    T0 = k_f * w * w
+    vh2 = T0 * inv_2rhoA  # v_h0²
+    a = k_inflow * w
+    c0 = T0 + a * math.sqrt(vh2) - a * V_c  # T(v) = c0 - a v
+    tol = 1e-13 * vh2 + 1e-300
+    lo = -V_c if V_c < 0.0 else 0.0
+    hi = math.sqrt(max(c0, 0.0) * inv_2rhoA) + lo  # g(hi) >= 0
+    if lo > 0.0 and _plant_inflow_residual(lo, V_c, V_xy, c0, a, inv_2rhoA)[0] > 0.0:
+        hi = lo
+        lo = 0.0
+    v = v0 if v0 > 0.0 else math.sqrt(vh2)
+    if v < lo:
+        v = lo
+    elif v > hi:
+        v = hi
+    for _ in range(max_iter):
+        g, dg = _plant_inflow_residual(v, V_c, V_xy, c0, a, inv_2rhoA)
+        if abs(g) <= tol:
+            break
+        if g < 0.0:
+            lo = v
+        else:
+            hi = v
+        vn = v - g / dg if dg > 0.0 else -1.0
+        if not (lo < vn < hi):
+            vn = 0.5 * (lo + hi)
+        if hi - lo <= 1e-15 * (1.0 + hi):
+            v = vn
+            break
+        v = vn
+    T = c0 - a * v
+    if T < 0.0:
+        T = 0.0
+    return T, v
+
+
+@nb.njit(cache=True, inline="always")
+def plant_aero_wrench(x, om, wind, rpos, spin, k_f, drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque,
+                      vi, max_iter, T_out, Vc_out, out):
+    """The plant's aerodynamic wrench at state ``x`` (13,), rotor speeds ``om`` (n,), wind ``wind`` (3,).
+
+    ``vi`` (n,) holds the starting induced velocities and is overwritten with the solution;
+    ``T_out``/``Vc_out`` (n,) receive each rotor's thrust and axial speed; ``out`` (6,)
+    receives ``(f_aero_W, m_aero_B)``.
+    """
+    sqk = math.sqrt(k_f * inv_2rhoA)
+    wx, wy, wz = x[10], x[11], x[12]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotmat9(x[6], x[7], x[8], x[9])
+    vrx = x[3] - wind[0]
+    vry = x[4] - wind[1]
+    vrz = x[5] - wind[2]
+    # airspeed in the body frame
+    bx = r00 * vrx + r10 * vry + r20 * vrz
+    by = r01 * vrx + r11 * vry + r21 * vrz
+    bz = r02 * vrx + r12 * vry + r22 * vrz
+    fx = 0.0
+    fy = 0.0
+    fz = 0.0
+    mx = 0.0
+    my = 0.0
+    mz = 0.0
+    for i in range(om.shape[0]):
+        px, py, pz = rpos[i, 0], rpos[i, 1], rpos[i, 2]
+        hx = bx + wy * pz - wz * py
+        hy = by + wz * px - wx * pz
+        hz = bz + wx * py - wy * px
+        w = abs(om[i])
+        V_c = -hz
+        V_xy = math.sqrt(hx * hx + hy * hy)
+        T, v = plant_rotor_inflow(w, V_c, V_xy, vi[i], k_f, k_inflow, inv_2rhoA, max_iter)
+        vi[i] = v
+        T_out[i] = T
+        Vc_out[i] = V_c
+        dT = T - k_f * w * w
+        gx = -w * drag[0] * hx
+        gy = -w * drag[1] * hy
+        gz = -w * drag[2] * hz - dT
+        fx += gx
+        fy += gy
+        fz += gz
+        mx += py * gz - pz * gy
+        my += pz * gx - px * gz
+        mz += px * gy - py * gx
+        if inflow_torque and w > 1e-9:
+            # (P_a - P_h0) / w with P_h0 = k_f w² v_h0 = k_f w³ sqrt(k_f/(2ρA))
+            mz += spin[i] * (T * (v + V_c) / w - k_f * w * w * sqk)
+    # body force to world, plus body drag (world, at the CoM)
+    sp = math.sqrt(vrx * vrx + vry * vry + vrz * vrz)
+    c = -0.5 * rho * cd_area * sp
+    out[0] = r00 * fx + r01 * fy + r02 * fz + c * vrx
+    out[1] = r10 * fx + r11 * fy + r12 * fz + c * vry
+    out[2] = r20 * fx + r21 * fy + r22 * fz + c * vrz
+    out[3] = mx
+    out[4] = my
+    out[5] = mz
+
+
+@nb.njit(cache=True)
+def plant_aero_truth_batch(X, OM, W, rpos, spin, k_f, drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque,
+                           vi0, max_iter, T_out, v_out, Vc_out, out):
+    """:func:`plant_aero_wrench` along a trajectory ``X`` (K, 13), ``OM`` (K, n), ``W`` (K, 3), warm-started
+    sample to sample from ``vi0`` (n,); fills ``T_out``, ``v_out``, ``Vc_out`` (K, n) and ``out`` (K, 6)."""
+    n = OM.shape[1]
+    vi = vi0.copy()
+    Tk = np.empty(n)
+    Vk = np.empty(n)
+    for k in range(X.shape[0]):
+        plant_aero_wrench(X[k], OM[k], W[k], rpos, spin, k_f, drag, cd_area, rho, inv_2rhoA, k_inflow,
+                          inflow_torque, vi, max_iter, Tk, Vk, out[k])
+        for i in range(n):
+            T_out[k, i] = Tk[i]
+            v_out[k, i] = vi[i]
+            Vc_out[k, i] = Vk[i]
+
+
+@nb.njit(cache=True, inline="always")
+def _plant_deriv_aero(x, om, mass, g, J, Jinv, kf, km, rpos, spin, Fw, Fb, Pb, Mb, wind, drag, cd_area, rho,
+                      inv_2rhoA, k_inflow, inflow_torque, vi, max_iter, Tn, Vn, fa, out):
+    """:func:`rigid_body_deriv` plus the aerodynamic wrench (:func:`plant_aero_wrench`) in ``wind`` (3,)."""
+    rigid_body_deriv(x, om, mass, g, J, Jinv, kf, km, rpos, spin, Fw, Fb, Pb, Mb, out)
+    plant_aero_wrench(x, om, wind, rpos, spin, kf, drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque,
+                      vi, max_iter, Tn, Vn, fa)
+    out[3] += fa[0] / mass
+    out[4] += fa[1] / mass
+    out[5] += fa[2] / mass
+    for i in range(3):
+        out[10 + i] += Jinv[i, 0] * fa[3] + Jinv[i, 1] * fa[4] + Jinv[i, 2] * fa[5]
+
+
+@nb.njit(cache=True)
+def rk4_integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, tau_dn, Fw, Fb, Pb, Mb,
+                  wind, drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi, max_iter,
+                  traj_x, traj_om):
+    """The plant's RK4 driver: ``S`` fixed steps of a batch of ``N`` vehicles, in place.
+
+    ``x`` (N, 13), ``om`` (N, n) rotor speeds (the motor lag in closed form, :func:`motor_lag`,
+    at the start, middle and end of each step), ``cmd`` (N, n) held; forces ``Fw``, ``Fb``
+    (N, S, D, 3) at ``Pb`` (D, 3), torques ``Mb`` (N, S, 3), held over each step. With the wind
+    ``wind`` (N, S, 3), held over each step, the aerodynamics (:func:`plant_aero_wrench`), the
+    induced velocities ``vi`` (N, n) kept between steps (each RK4 stage starts Newton from the
+    previous stage's); ``wind`` None: the rigid body alone (numba compiles that case separately,
+    without the aerodynamic branch; ``vi`` and the coefficients are not read). ``traj_x``
+    (N, S, 13) and ``traj_om`` (N, S, n) receive every step unless they are empty (S = 0 on axis 1).
+
+    Each stage calls the derivative directly, in one branch per case: one call through a
+    branching wrapper (inlined or not) made the rigid-body case 1.6 to 3 times slower (measured).
+    """
+    N = x.shape[0]
+    S = Fw.shape[1]
+    n = om.shape[1]
+    k1 = np.empty(13)
+    k2 = np.empty(13)
+    k3 = np.empty(13)
+    k4 = np.empty(13)
+    xt = np.empty(13)
+    omh = np.empty(n)
+    om1 = np.empty(n)
+    Tn = np.empty(n)
+    Vn = np.empty(n)
+    fa = np.empty(6)
+    for b in range(N):
+        xb = x[b]
+        ob = om[b]
+        for s in range(S):
+            Fws, Fbs, Mbs = Fw[b, s], Fb[b, s], Mb[b, s]
+            motor_lag(ob, cmd[b], 0.5 * dt, tau_up, tau_dn, omh)
+            motor_lag(ob, cmd[b], dt, tau_up, tau_dn, om1)
+            if wind is None:
+                rigid_body_deriv(xb, ob, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k1)
+            else:
+                _plant_deriv_aero(xb, ob, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs,
+                                  wind[b, s], drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi[b],
+                                  max_iter, Tn, Vn, fa, k1)
+            for i in range(13):
+                xt[i] = xb[i] + 0.5 * dt * k1[i]
+            if wind is None:
+                rigid_body_deriv(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k2)
+            else:
+                _plant_deriv_aero(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs,
+                                  wind[b, s], drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi[b],
+                                  max_iter, Tn, Vn, fa, k2)
+            for i in range(13):
+                xt[i] = xb[i] + 0.5 * dt * k2[i]
+            if wind is None:
+                rigid_body_deriv(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k3)
+            else:
+                _plant_deriv_aero(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs,
+                                  wind[b, s], drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi[b],
+                                  max_iter, Tn, Vn, fa, k3)
+            for i in range(13):
+                xt[i] = xb[i] + dt * k3[i]
+            if wind is None:
+                rigid_body_deriv(xt, om1, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k4)
+            else:
+                _plant_deriv_aero(xt, om1, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs,
+                                  wind[b, s], drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi[b],
+                                  max_iter, Tn, Vn, fa, k4)
+            # combine the stages, renormalise the quaternion, take the step's rotor speeds, record
+            for i in range(13):
+                xb[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+            nq = math.sqrt(xb[6] ** 2 + xb[7] ** 2 + xb[8] ** 2 + xb[9] ** 2)
+            for i in range(6, 10):
+                xb[i] /= nq
+            for i in range(n):
+                ob[i] = om1[i]
+            if traj_x.shape[1] > 0:
+                for i in range(13):
+                    traj_x[b, s, i] = xb[i]
+                for i in range(n):
+                    traj_om[b, s, i] = ob[i]
+
+
+# =========================================================================== estimator's model
+
+
+@nb.njit(cache=True, inline="always")
+def est_rotor_inflow(w, V_c, V2, k_f, c, k_inflow, nit):
+    """The estimator's thrust ``T`` (N), hover induced velocity ``v_h0`` and induced velocity ``v_i`` (m/s).
+
+    One rotor at speed ``w`` = ``|ϖ|`` (rad/s) in the airspeed of the CoM: axial ``V_c`` (m/s, + in
+    climb), in-plane ``V2`` = ``V_xy²``; ``c = 1/(2ρA)``. ``T = max(0, k_f ϖ² - k_λ ϖ (V_c + v_i -
+    v_h0))`` with ``v_i`` from Glauert's equation at that thrust: ``T`` eliminated, ``nit`` Newton
+    steps from the hover value (normal working state only).
+    """
+    T0 = k_f * w * w
+    vh0 = math.sqrt(T0 * c)
+    a = k_inflow * w
+    c0 = T0 + a * (vh0 - V_c)
+    vi = vh0
+    for _ in range(nit):
+        u = V_c + vi
+        S = math.sqrt(V2 + u * u)
+        T = c0 - a * vi
+        pos = T > 0.0
+        g = vi * S - (T if pos else 0.0) * c
+        dg = S + vi * u / max(S, 1e-12) + (a * c if pos else 0.0)
+        vi = max(vi - g / max(dg, 1e-12), 0.0)
+    return max(c0 - a * vi, 0.0), vh0, vi
+
+
+@nb.njit(cache=True)
+def est_model(w, v, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, f, m, P, rotor):
+    """The estimator's aerodynamic model at one sample (:class:`~aerowrench.aero.model.EstimatorAeroModel`).
+
+    Rotor speeds ``w`` (n,) rad/s, airspeed ``v`` (3,) m/s body FRD. Fills the aerodynamic force
+    ``f`` (3,) N and torque about the CoM ``m`` (3,) N·m (body frame: rotor drag
+    ``-|ϖ_i| diag(d_xy, d_xy, d_z) v`` and the thrust change at the hubs, body drag
+    ``-½ρ C_D A ‖v‖ v`` at the CoM), the electrical powers ``P`` (n,) W ``P_idle + P_a/η``, and per
+    rotor ``rotor`` (n, 4), unless None: thrust (N), ``v_h0``, ``v_i`` (m/s) and ideal power
+    ``P_a = T (v_i + V_c)`` (W).
+    """
+    n = w.shape[0]
+    c = 1.0 / (2.0 * rho * area)
+    Vc = -v[2]
+    V2 = v[0] * v[0] + v[1] * v[1]
+    sp = math.sqrt(V2 + v[2] * v[2])
+    f[0] = -0.5 * rho * cd_area * sp * v[0]
+    f[1] = -0.5 * rho * cd_area * sp * v[1]
+    f[2] = -0.5 * rho * cd_area * sp * v[2]
+    m[0] = 0.0
+    m[1] = 0.0
+    m[2] = 0.0
+    for i in range(n):
+        wi = abs(w[i])
+        T, vh0, vi = est_rotor_inflow(wi, Vc, V2, k_f, c, k_inflow, nit)
+        fx = -wi * d_xy * v[0]
+        fy = -wi * d_xy * v[1]
+        fz = -wi * d_z * v[2] - (T - k_f * wi * wi)
+        f[0] += fx
+        f[1] += fy
+        f[2] += fz
+        rx, ry, rz = rpos[i, 0], rpos[i, 1], rpos[i, 2]
+        m[0] += ry * fz - rz * fy
+        m[1] += rz * fx - rx * fz
+        m[2] += rx * fy - ry * fx
+        Pa = T * (vi + Vc)
+        P[i] = p_idle + Pa / eta
+        if rotor is not None:
+            rotor[i, 0] = T
+            rotor[i, 1] = vh0
+            rotor[i, 2] = vi
+            rotor[i, 3] = Pa
+
+
+@nb.njit(cache=True)
+def est_model_batch(W, V, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
+                    f, m, P, rotor):
+    """:func:`est_model` at each of ``K`` samples: ``W`` (K, n), ``V`` (K, 3); ``f``, ``m`` (K, 3),
+    ``P`` (K, n), ``rotor`` (K, n, 4)."""
+    for k in range(W.shape[0]):
+        est_model(W[k], V[k], k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
+                  f[k], m[k], P[k], rotor[k])
+
+
+@nb.njit(cache=True)
+def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f, gate_f,
+                  k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, out):
+    """Predict + update of the wind EKF (:mod:`aerowrench.estimation.wind`) on the estimator's model.
+
+    Returns in ``out`` (10,): the NIS of the force innovation, the NIS of the update, whether the
+    force was used, the model force (world) and torque (body) at the updated airspeed, the NIS of
+    the power innovations.
+    """
+    n = w.shape[0]
+    for i in range(3):
+        Pc[i, i] += q * dt
+    vr = np.empty(3)
+    for i in range(3):
+        vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
+    f0 = np.empty(3)
+    m0 = np.empty(3)
+    P0 = np.empty(n)
+    est_model(w, vr, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, f0, m0, P0, None)
+    # Jacobian of (f, P) w.r.t. v_r_B by central differences, then w.r.t. w_W: dv_r/dw = -R^T
+    Jv = np.empty((3 + n, 3))
+    fp = np.empty(3)
+    fmn = np.empty(3)
+    mp = np.empty(3)
+    Pp = np.empty(n)
+    Pn = np.empty(n)
+    h = 0.05
+    for j in range(3):
+        vv = vr.copy()
+        vv[j] += h
+        est_model(w, vv, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
+                  fp, mp, Pp, None)
+        vv[j] -= 2 * h
+        est_model(w, vv, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
+                  fmn, mp, Pn, None)
+        for i in range(3):
+            Jv[i, j] = (fp[i] - fmn[i]) / (2 * h)
+        for i in range(n):
+            Jv[3 + i, j] = (Pp[i] - Pn[i]) / (2 * h)
+    H = np.zeros((3 + n, 3))
+    for i in range(3 + n):
+        for j in range(3):
+            s = 0.0
+            for k in range(3):
+                s -= Jv[i, k] * R[j, k]
+            H[i, j] = s
+    y = np.empty(3 + n)
+    Rn = np.empty(3 + n)
+    for i in range(3):
+        y[i] = fm[i] - f0[i]
+        Rn[i] = sig_f[i] ** 2 + (rel_f * abs(f0[i])) ** 2 + 1e-6
+    for i in range(n):
+        y[3 + i] = Pm[i] - P0[i]
+        Rn[3 + i] = sig_p[i] ** 2
+    # force NIS (before update)
+    Hf = H[:3]
+    Sf = Hf @ Pc @ Hf.T
+    for i in range(3):
+        Sf[i, i] += Rn[i]
+    yf = y[:3].copy()
+    nis_f = yf @ np.linalg.solve(Sf, yf)
+    out[0] = nis_f
+    # power NIS (before update)
+    Hp = H[3:]
+    Sp = Hp @ Pc @ Hp.T
+    for i in range(n):
+        Sp[i, i] += Rn[3 + i]
+    yp = y[3:].copy()
+    out[9] = yp @ np.linalg.solve(Sp, yp)
+    sel = np.zeros(3 + n, dtype=np.bool_)
+    if use_f and nis_f < gate_f:
+        sel[:3] = True
+    if use_p:
+        sel[3:] = True
+    out[1] = 0.0
+    if sel.any():
+        r = np.flatnonzero(sel)
+        Hs = H[r]
+        S = Hs @ Pc @ Hs.T
+        for a in range(r.shape[0]):
+            S[a, a] += Rn[r[a]]
+        ys = y[r]
+        K = Pc @ Hs.T @ np.linalg.inv(S)
+        x += K @ ys
+        Pc[:, :] = (np.eye(3) - K @ Hs) @ Pc
+        Pc[:, :] = 0.5 * (Pc + Pc.T)
+        out[1] = ys @ np.linalg.solve(S, ys)
+    out[2] = 1.0 if (use_f and nis_f < gate_f) else 0.0
+    # the model at the updated airspeed: the aerodynamic wrench the estimator subtracts
+    for i in range(3):
+        vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
+    est_model(w, vr, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, f0, m0, P0, None)
+    for i in range(3):
+        out[3 + i] = R[i, 0] * f0[0] + R[i, 1] * f0[1] + R[i, 2] * f0[2]
+        out[6 + i] = m0[i]
+
+
+@nb.njit(cache=True)
+def wind_prep(q, w, acc, mass, k_f, Pm, rel, abs_, model_W, R, fm, sig_p):
+    """Attitude ``R`` (3, 3), instantaneous external force ``fm = m a_B - f_B`` (3,), power sigmas."""
+    quat_to_rotmat_into(q, R)
+    T = 0.0
+    for i in range(w.shape[0]):
+        T += k_f * w[i] * w[i]
+        sig_p[i] = math.sqrt((rel * Pm[i]) ** 2 + abs_ * abs_ + model_W * model_W)
+    fm[0] = mass * acc[0]
+    fm[1] = mass * acc[1]
+    fm[2] = mass * acc[2] + T

@@ -1,0 +1,140 @@
+"""Sensor faults: NaN, dropouts, bit-error spikes and stuck values on every channel, simulated and logged.
+
+The observer's validity layer drops what no sensor can read and coasts over it; the controller flies on
+the accepted measurements. Tolerances are stated with each assertion.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from aerowrench.aero.wind import ConstantWind
+from aerowrench.control import ControllerGains
+from aerowrench.control.trajectories import Hover
+from aerowrench.errors import ParameterError
+from aerowrench.io.offline import estimate_log
+from aerowrench.observer import ESTIMATOR_CHANNELS, ObserverConfig
+from aerowrench.plant.disturbances import Box, PointForce
+from aerowrench.sensors import REALISTIC, SensorFault
+from aerowrench.sim import SimConfig, simulate
+from aerowrench.vehicle import get_preset
+
+sys.path.insert(0, str(Path(__file__).parent / "io"))
+from ulog_edit_helpers import set_float  # noqa: E402
+
+SEED = get_preset("seed")
+GAINS = ControllerGains(kp=(4.0, 4.0, 4.0), kv=(5.0, 5.0, 8.0), kR=(400.0, 400.0, 100.0),
+                        kw=(40.0, 40.0, 20.0))
+K = 5.0
+SAMPLE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sample_px4_events.ulg"
+EXPECTED_DROPS = {"nan": 1, "spike": 1, "dropout": 50, "stuck": 0}  # 0.5 s at 100 Hz
+
+
+def _run(faults, push=True, duration=5.0, **kw):
+    dist = [PointForce((1.0, 0.0, 0.0), (0.0, 0.0, 0.0), Box(0.5), kind="wind")] if push else []
+    cfg = SimConfig(duration=duration, observer=ObserverConfig(k_f=K, **kw), controller_gains=GAINS,
+                    sensors=REALISTIC, seed=1, faults=tuple(faults))
+    return simulate(SEED, Hover((0.0, 0.0, -1.0)), dist, cfg)
+
+
+@pytest.mark.parametrize("kind", ["nan", "dropout", "spike", "stuck"])
+@pytest.mark.parametrize("channel", ["acc", "gyro", "omega", "pos", "vel", "att"])
+def test_fault_is_survived_and_counted(channel, kind):
+    """A 1 N push is held; a fault at t = 3 s: commands and estimates stay finite, the estimate is back
+    within 0.05 N of the push 2/K after the fault ends, and the dropped samples are counted exactly."""
+    r = _run([SensorFault(channel, kind, 3.0, 0.5)])
+    L = r.log
+    t = L.t.to_numpy()
+    cmd = L[[c for c in L if c.startswith("cmd_")]].to_numpy(float)
+    est = L[[c for c in L if c.startswith(("est_f", "est_m"))]].to_numpy(float)
+    assert np.isfinite(cmd).all() and np.isfinite(est).all()
+    end = 3.0 + (0.5 if kind in ("dropout", "stuck") else 0.01)
+    after = t >= end + 2.0 / K
+    assert np.abs(L.est_f_ext_W_x.to_numpy()[after] - 1.0).max() < 0.05
+    assert np.abs(L.true_p_W_x.to_numpy()).max() < 0.3, "the vehicle keeps its position"
+    assert r.metrics["dropped_samples"][channel] == EXPECTED_DROPS[kind]
+    assert sum(r.metrics["dropped_samples"].values()) == EXPECTED_DROPS[kind]
+    if kind == "dropout" and channel in ESTIMATOR_CHANNELS["hybrid"]:
+        assert not L.est_valid.to_numpy()[(t > 3.15) & (t < 3.45)].any(), "invalid after the 0.1 s gap"
+        assert not L.cmd_compensating.to_numpy()[(t > 3.15) & (t < 3.45)].any()
+        assert L.est_valid.to_numpy()[t > 3.6].all()
+
+
+def test_no_false_contact_during_or_after_faults():
+    """Contact-free hover with a fault on every channel in turn: no detector fires at any time."""
+    faults = [SensorFault("acc", "dropout", 1.0, 0.5), SensorFault("gyro", "spike", 2.0),
+              SensorFault("att", "nan", 2.5), SensorFault("omega", "dropout", 3.0, 0.5),
+              SensorFault("vel", "spike", 4.0), SensorFault("acc", "stuck", 4.5, 0.5),
+              SensorFault("gyro", "dropout", 5.5, 0.5)]
+    for est in ("hybrid", "momentum"):
+        L = _run(faults, push=False, duration=7.0, estimator=est).log
+        flags = [c for c in L if c.startswith("det_") and c.endswith("_flag")]
+        assert not L[flags].to_numpy().any(), (est, L[flags].sum().to_dict())
+
+
+def test_power_faults_in_wind():
+    """With wind estimation a power dropout is dropped and counted, the wind filter only predicts, and
+    nothing is flagged."""
+    cfg = SimConfig(duration=6.0, observer=ObserverConfig(k_f=K, wind={"model": "seed"}),
+                    controller_gains=GAINS, sensors=REALISTIC, seed=2,
+                    faults=(SensorFault("power", "dropout", 3.0, 0.5), SensorFault("power", "spike", 4.5)))
+    r = simulate(SEED, Hover((0.0, 0.0, -1.0)), [], cfg, wind=ConstantWind(4.0, 0.3))
+    assert r.metrics["dropped_samples"]["power"] == 51
+    L = r.log
+    w = L[["est_wind_W_x", "est_wind_W_y"]].to_numpy()
+    assert np.isfinite(w).all()
+    t = L.t.to_numpy()
+    assert np.abs(np.linalg.norm(w[t > 5.0], axis=1) - 4.0).max() < 0.3
+    assert not L.det_contact_flag.any()
+
+
+def test_fault_validation():
+    with pytest.raises(ParameterError, match="channel"):
+        SensorFault("baro", "nan", 1.0)
+    with pytest.raises(ParameterError, match="kind"):
+        SensorFault("acc", "melt", 1.0)
+    with pytest.raises(ParameterError, match="start"):
+        SensorFault("acc", "nan", float("nan"))
+
+
+@pytest.mark.skipif(not SAMPLE.exists(), reason="PX4 sample log not present")
+def test_bit_flipped_px4_log_gives_the_clean_figures(tmp_path):
+    """One accelerometer sample of 7.5e36 m/s² (a bit flip): the same landed agreement and steady-flight
+    force as the clean log (1 %), one dropped sample."""
+    bad = tmp_path / "flip.ulg"
+    bad.write_bytes(set_float(SAMPLE.read_bytes(), "sensor_combined", "accelerometer_m_s2[2]", 3000, 7.5e36))
+    clean = estimate_log(SAMPLE, figures=False).metrics
+    m = estimate_log(bad, figures=False).metrics
+    assert m["dropped_samples"]["acc"] == 1
+    assert m["px4_agreement"] == pytest.approx(clean["px4_agreement"], rel=0.01)
+    assert m["steady_flight_max_force_frac_weight"] == pytest.approx(
+        clean["steady_flight_max_force_frac_weight"], rel=0.01)
+    assert m["contact_fraction"] == pytest.approx(clean["contact_fraction"], rel=0.01)
+
+
+def test_csv_with_one_huge_cell_still_detects_its_contact(tmp_path):
+    """A simulated impulse-contact run exported as CSV with one accelerometer cell of 1e300 (and one
+    rotor speed of 1e200): the contact is still detected at its onset, nothing else is flagged."""
+    from aerowrench.experiments.runner import run_scenario
+
+    o = run_scenario("exp6_impulse_hover", None)
+    on = o.result.log
+    df = on[[c for c in on.columns if c == "t" or c.startswith("meas_")]].copy()
+    df.loc[700, "meas_acc_B_x"] = 1e300
+    df.loc[900, "meas_omega_2"] = 1e200
+    p = tmp_path / "flight.csv"
+    df.to_csv(p, index=False)
+    res = estimate_log(p, vehicle="seed", observer=o.result.info["observer_config"], figures=False)
+    off = res.log
+    assert res.metrics["dropped_samples"]["acc"] == 1 and res.metrics["dropped_samples"]["omega"] == 1
+    t = off.t.to_numpy()
+    flag = off.det_chi2_flag.to_numpy()
+    onset = o.result.info["contact_onsets"][0]
+    assert flag[(t >= onset) & (t < onset + 0.1)].any()
+    est = off[["est_f_ext_W_x", "est_f_ext_W_y", "est_f_ext_W_z"]].to_numpy()
+    assert np.abs(est).max() < 10.0
+    assert (flag == on.det_chi2_flag.to_numpy()).mean() > 0.99
