@@ -2,7 +2,7 @@
 
 Usage::
 
-    python benchmarks/bench_closed_loop.py [--out benchmarks/results/closed_loop.json]
+    python benchmarks/bench_closed_loop.py [--out FILE.json]
                                            [--duration 20] [--repeat 3]
 
 Measures, after a JIT warm-up (the numba plant kernel compiles once and is cached):
@@ -26,6 +26,7 @@ Prints a table and writes the figures as JSON (atomically: write, then rename).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import platform
@@ -39,7 +40,6 @@ from pathlib import Path
 import numpy as np
 
 AIM_REALTIME_FACTOR = 20.0
-DEFAULT_OUT = Path(__file__).resolve().parent / "results" / "closed_loop.json"
 
 
 def write_json_atomic(path: Path, obj) -> None:
@@ -121,8 +121,13 @@ def bench(duration: float, repeat: int) -> dict:
     det_us = per_call_us(lambda: (seed_det.update(z3, z3, z3), chi2_det.update(z3, z3, z3)),
                          number=5000)
     obs = Observer(cfg.observer, v, dt=dt_c, sensors=cfg.sensors, noise_covariance=cov)
-    obs.step(meas, dt_c)
-    observer_us = per_call_us(lambda: obs.step(meas, dt_c), number=2000)
+    clock = iter(range(10**9))
+
+    def observe():  # a fresh time stamp each call: the observer drops samples whose time does not advance
+        return obs.step(dataclasses.replace(meas, t=next(clock) * dt_c), dt_c)
+
+    observe()
+    observer_us = per_call_us(observe, number=2000)
 
     plant = RigidBodyPlant(v, dt_p)
     plant.reset(x0, om0)
@@ -221,7 +226,7 @@ def print_table(res: dict) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=DEFAULT_OUT, help="JSON output path")
+    ap.add_argument("--out", type=Path, default=None, help="JSON output path (default: none written)")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=3, help="closed-loop runs (median reported)")
     a = ap.parse_args(argv)
@@ -229,8 +234,9 @@ def main(argv=None) -> int:
         ap.error("--duration must be > 1 s and --repeat >= 1")
     res = bench(a.duration, a.repeat)
     print_table(res)
-    write_json_atomic(a.out, res)
-    print(f"wrote {a.out}")
+    if a.out is not None:
+        write_json_atomic(a.out, res)
+        print(f"wrote {a.out}")
     return 0
 
 

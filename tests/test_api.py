@@ -27,3 +27,12 @@ def test_docs_api_lists_every_public_name():
     text = doc.read_text(encoding="utf-8")
     missing = [n for n in aerowrench.__all__ if f"`{n}`" not in text]
     assert not missing, missing
+
+
+def test_every_subpackage_name_resolves():
+    import importlib
+
+    for pkg in ("plant", "aero", "control", "estimation", "contact", "sim", "experiments", "io", "plots"):
+        m = importlib.import_module(f"aerowrench.{pkg}")
+        for name in m.__all__:
+            assert getattr(m, name) is not None, f"aerowrench.{pkg}.{name}"

@@ -323,29 +323,34 @@ def check_measurement(meas: Measurement, last: dict, vc: ValiditySection, omega_
 
 
 def _check_channel(ch: str, v, t: float, last: dict, vc: ValiditySection, omega_max: float, ok: dict) -> None:
-    """One channel of :func:`check_measurement`: sets ``ok[ch]`` (nothing when not measured)."""
+    """One channel of :func:`check_measurement`: sets ``ok[ch]`` (nothing when not measured).
+
+    Written on squared norms and min/max, so a NaN fails every comparison and an overflow to inf
+    fails the range: no separate finiteness test is needed.
+    """
     if v is None:
         return
     a = np.asarray(v, dtype=float)
-    good = bool(np.all(np.isfinite(a)))
-    if good:
-        if ch == "acc" or ch == "gyro":
-            lim, step = (vc.max_acc, vc.max_acc_step) if ch == "acc" else (vc.max_gyro, vc.max_gyro_step)
-            good = float(a @ a) <= lim * lim
-            prev = last.get(ch)
-            if good and prev is not None and t - prev[0] <= vc.max_gap:
-                d = a - prev[1]
-                good = float(d @ d) <= step * step
-        elif ch == "omega":
-            good = bool(np.all(a >= 0.0) and np.all(a <= omega_max))
-        elif ch == "pos":
-            good = float(a @ a) <= vc.max_position**2
-        elif ch == "vel":
-            good = float(a @ a) <= vc.max_speed**2
-        elif ch == "att":
-            good = abs(math.sqrt(float(a @ a)) - 1.0) <= vc.quat_norm_tol
-        else:
-            good = bool(np.all(np.abs(a) <= vc.max_power))  # regenerating ESCs read slightly negative
+    if ch == "omega" or ch == "power":
+        lo, hi = float(a.min()), float(a.max())
+        top = omega_max if ch == "omega" else vc.max_power
+        bottom = 0.0 if ch == "omega" else -vc.max_power  # regenerating ESCs read slightly negative
+        ok[ch] = bottom <= lo and hi <= top
+        return
+    s2 = float(a @ a)
+    if ch == "acc" or ch == "gyro":
+        lim, step = (vc.max_acc, vc.max_acc_step) if ch == "acc" else (vc.max_gyro, vc.max_gyro_step)
+        good = s2 <= lim * lim
+        prev = last.get(ch)
+        if good and prev is not None and t - prev[0] <= vc.max_gap:
+            d = a - prev[1]
+            good = float(d @ d) <= step * step
+    elif ch == "pos":
+        good = s2 <= vc.max_position**2
+    elif ch == "vel":
+        good = s2 <= vc.max_speed**2
+    else:
+        good = abs(math.sqrt(s2) - 1.0) <= vc.quat_norm_tol if s2 == s2 else False
     ok[ch] = good
 
 

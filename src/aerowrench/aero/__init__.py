@@ -36,8 +36,7 @@ tunnel imports pandas and the controller and drives the simulation harness
 
 from __future__ import annotations
 
-import importlib
-
+from .._lazy import lazy_names
 from .drag import (
     A_D_DEFAULT,
     CD_AREA_BODY_DEFAULT,
@@ -139,12 +138,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
-    mod = _LAZY.get(name)
-    if mod is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f".{mod}", __name__), name)
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY)

@@ -10,7 +10,7 @@ into its aerodynamic and contact parts.
 
 from __future__ import annotations
 
-import importlib
+from .._lazy import lazy_names
 
 #: public name -> submodule, loaded on first use (the wind filter pulls in numba and scipy)
 _NAMES = {
@@ -23,12 +23,4 @@ _NAMES = {
 __all__ = list(_NAMES)
 
 
-def __getattr__(name: str):
-    mod = _NAMES.get(name)
-    if mod is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f".{mod}", __name__), name)
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _NAMES)

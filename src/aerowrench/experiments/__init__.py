@@ -11,7 +11,7 @@ estimators. The names below are loaded on first use, so importing this package i
 
 from __future__ import annotations
 
-import importlib
+from .._lazy import lazy_names
 
 #: public name -> submodule that defines it (loaded lazily by :func:`__getattr__`)
 _NAMES = {
@@ -27,12 +27,4 @@ _NAMES = {
 __all__ = list(_NAMES)
 
 
-def __getattr__(name: str):
-    mod = _NAMES.get(name)
-    if mod is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f".{mod}", __name__), name)
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _NAMES)

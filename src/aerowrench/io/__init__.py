@@ -20,9 +20,9 @@ body to world, thrust along -z_B.
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 
+from .._lazy import lazy_names
 from ..errors import LogError
 from .identify import (
     IdentificationResult,
@@ -35,8 +35,8 @@ from .tabular import MeasurementLog, log_from_frame, log_to_frame, read_table, w
 from .ulog import MASS_NORMALISED_TAG, read_ulog, vehicle_from_px4_params
 
 #: names of :mod:`aerowrench.io.offline`, loaded lazily by :func:`__getattr__`
-_OFFLINE_NAMES = ("OfflineResult", "estimate_log", "run_estimator", "sensor_noise_from_log", "identify_log",
-                  "resolve_vehicle")
+_OFFLINE_NAMES = ("OfflineResult", "estimate_log", "run_observer", "make_observer", "sensor_noise_from_log",
+                  "identify_log", "resolve_vehicle", "LOG_DEFAULTS")
 
 __all__ = [
     "MeasurementLog",
@@ -84,11 +84,4 @@ def read_log(path, vehicle=None, **kwargs) -> tuple[MeasurementLog, dict]:
     raise LogError(f"{p}: unknown log format {suf!r} (expected .ulg, .csv or .parquet)")
 
 
-def __getattr__(name: str):
-    if name in _OFFLINE_NAMES:
-        return getattr(importlib.import_module(".offline", __name__), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, dict.fromkeys(_OFFLINE_NAMES, "offline"))

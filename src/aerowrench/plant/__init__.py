@@ -11,6 +11,7 @@ contact (optional extra ``mujoco``: its names, :class:`MujocoPlant`, :class:`Wor
 
 from __future__ import annotations
 
+from .._lazy import lazy_names
 from .base import Plant, PlantTruth
 from .disturbances import (
     BandLimitedRandom,
@@ -83,13 +84,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str):
-    if name in _MUJOCO_NAMES:
-        from . import mujoco
-
-        return getattr(mujoco, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, dict.fromkeys(_MUJOCO_NAMES, "mujoco"))

@@ -10,8 +10,7 @@ computes the SPEC §8 metrics from a log. The harness and metrics names are load
 
 from __future__ import annotations
 
-import importlib
-
+from .._lazy import lazy_names
 from . import schema
 
 #: public name -> submodule that defines it, loaded lazily by :func:`__getattr__` so that
@@ -24,12 +23,4 @@ _NAMES = {
 __all__ = ["schema", *_NAMES]
 
 
-def __getattr__(name: str):
-    mod = _NAMES.get(name)
-    if mod is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    return getattr(importlib.import_module(f".{mod}", __name__), name)
-
-
-def __dir__():
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _NAMES)
