@@ -331,6 +331,8 @@ def _check_channel(ch: str, v, t: float, last: dict, vc: ValiditySection, omega_
     if v is None:
         return
     a = np.asarray(v, dtype=float)
+    if ch == "power" and np.isnan(a).all():
+        return  # an optional channel not measured at this sample (a log's empty power cells)
     if ch == "omega" or ch == "power":
         lo, hi = float(a.min()), float(a.max())
         top = omega_max if ch == "omega" else vc.max_power
@@ -740,7 +742,7 @@ class Observer:
         """The sample with each rejected channel replaced by its last accepted value (zero-order hold,
         the attitude propagated with the gyro); None until every channel the observer reads has been
         accepted once."""
-        if all(ok.values()):
+        if all(ok.values()) and (meas.power is None or "power" in ok):
             return meas
         vals = {}
         for ch, fld in CHANNELS.items():

@@ -243,7 +243,10 @@ class VehicleParams:
         try:
             d["inertia"] = tuple(tuple(float(x) for x in row) for row in d["inertia"])
             d["rotor_positions"] = tuple(tuple(float(x) for x in r) for r in d["rotor_positions"])
-            d["rotor_spin"] = tuple(int(s) for s in d["rotor_spin"])
+            spins = list(d["rotor_spin"])
+            if any(isinstance(s, bool) or s not in (1, -1) for s in spins):
+                raise ParameterError("VehicleParams.rotor_spin", f"entries must be +1 or -1, got {spins}")
+            d["rotor_spin"] = tuple(int(s) for s in spins)
         except KeyError as e:
             raise ParameterError(f"VehicleParams.{e.args[0]}", "is required") from None
         except (TypeError, ValueError) as e:

@@ -46,6 +46,8 @@ from ..errors import LogError, ParameterError
 __all__ = ["MLPAirspeed", "EstimatorAeroModel", "FORMAT", "INFLOW_NEWTON"]
 
 FORMAT = "aerowrench-aero-model-1"
+#: Largest decompressed size of a model file (bytes): the shipped ones are a few kB.
+MAX_MODEL_BYTES = 20_000_000
 #: Newton steps of the inflow solve (:meth:`EstimatorAeroModel._evaluate`, from the hover value;
 #: converged to ~1e-10 relative in the normal working state within 6).
 INFLOW_NEWTON = 8
@@ -67,6 +69,23 @@ class MLPAirspeed:
     x_scale: np.ndarray
     y_scale: np.ndarray
     inputs: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        arrs = {k: np.asarray(getattr(self, k), dtype=float) for k in
+                ("W1", "b1", "W2", "b2", "x_mean", "x_scale", "y_scale")}
+        h, m = arrs["W1"].shape if arrs["W1"].ndim == 2 else (-1, -1)
+        want = {"W1": (h, m), "b1": (h,), "W2": (3, h), "b2": (3,), "x_mean": (m,), "x_scale": (m,),
+                "y_scale": (3,)}
+        for k, a in arrs.items():
+            if h < 1 or a.shape != want[k]:
+                raise ParameterError(f"mlp.{k}", f"shape {a.shape} does not fit W1 {arrs['W1'].shape}")
+            if not np.all(np.isfinite(a)):
+                raise ParameterError(f"mlp.{k}", "has non-finite values")
+            object.__setattr__(self, k, a)
+        if np.any(arrs["x_scale"] == 0):
+            raise ParameterError("mlp.x_scale", "has zeros (division by zero)")
+        if self.inputs and len(self.inputs) != m:
+            raise ParameterError("mlp.inputs", f"names {len(self.inputs)} inputs, W1 takes {m}")
 
     def __call__(self, u: np.ndarray) -> np.ndarray:
         """Airspeed in the body frame (..., 3) m/s from inputs ``u`` (..., m)."""
@@ -119,6 +138,23 @@ class EstimatorAeroModel:
     p_idle: float
     mlp: MLPAirspeed | None = None
     report: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        for f, lo in (("rho", 0.0), ("k_f", 0.0), ("rotor_area", 0.0), ("eta", 0.0)):
+            v = getattr(self, f)
+            if not (np.isfinite(v) and v > lo):
+                raise ParameterError(f"aero_model.{f}", f"must be finite and > 0, got {v!r}")
+        for f in ("d_xy", "d_z", "cd_area", "p_idle"):
+            v = getattr(self, f)
+            if not (np.isfinite(v) and v >= 0):
+                raise ParameterError(f"aero_model.{f}", f"must be finite and >= 0, got {v!r}")
+        if not np.isfinite(self.k_inflow):
+            raise ParameterError("aero_model.k_inflow", f"must be finite, got {self.k_inflow!r}")
+        P = np.asarray(self.rotor_positions, dtype=float)
+        if P.ndim != 2 or P.shape[1] != 3 or not 3 <= P.shape[0] <= 16 or not np.all(np.isfinite(P)):
+            raise ParameterError("aero_model.rotor_positions",
+                                 f"must be 3..16 finite (x, y, z) rows, got {P.shape}")
+        object.__setattr__(self, "rotor_positions", P)
 
     # ------------------------------------------------------------------ physics
     @property
@@ -294,20 +330,39 @@ class EstimatorAeroModel:
 
     @classmethod
     def load(cls, path: str | Path) -> EstimatorAeroModel:
-        """Read a model written by :meth:`save`; a foreign or damaged file is a LogError naming it."""
+        """Read a model written by :meth:`save`; a foreign or damaged file is a LogError naming it.
+
+        The archive's sizes are checked before anything is decompressed (at most
+        :data:`MAX_MODEL_BYTES` in all), and every value before the model is used.
+        """
+        import zipfile
+
+        try:
+            with zipfile.ZipFile(path) as zf:
+                total = sum(i.file_size for i in zf.infolist())
+        except (OSError, zipfile.BadZipFile, ValueError) as e:
+            raise LogError(f"{path}: not an aerowrench aerodynamic model ({e})") from None
+        if total > MAX_MODEL_BYTES:
+            raise LogError(f"{path}: the model would decompress to {total / 1e6:.0f} MB; an aerodynamic "
+                           f"model is a few kB (limit {MAX_MODEL_BYTES / 1e6:.0f} MB)")
         try:
             with np.load(path, allow_pickle=False) as z:
                 header = json.loads(str(z["header"]))
                 arrs = {k: z[k] for k in z.files if k.startswith("mlp_")}
-        except (OSError, ValueError, KeyError) as e:
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as e:
             raise LogError(f"{path}: not an aerowrench aerodynamic model ({e})") from None
+        if not isinstance(header, dict):
+            raise LogError(f"{path}: not an aerowrench aerodynamic model (no header table)")
         if header.get("format") != FORMAT:
             raise LogError(f"{path}: unknown model format {header.get('format')!r} (expected {FORMAT})")
         mlp = None
-        if arrs:
-            mlp = MLPAirspeed(*(arrs[f"mlp_{k}"] for k in ("W1", "b1", "W2", "b2", "x_mean", "x_scale",
-                                                          "y_scale")),
-                              inputs=tuple(header.get("mlp_inputs") or ()))
+        try:
+            if arrs:
+                mlp = MLPAirspeed(*(arrs[f"mlp_{k}"] for k in ("W1", "b1", "W2", "b2", "x_mean", "x_scale",
+                                                              "y_scale")),
+                                  inputs=tuple(header.get("mlp_inputs") or ()))
+        except (KeyError, TypeError, ValueError) as e:
+            raise LogError(f"{path}: damaged MLP in the aerodynamic model ({e})") from None
         try:
             return cls(vehicle=header["vehicle"], rho=float(header["rho"]), k_f=float(header["k_f"]),
                        rotor_area=float(header["rotor_area"]),
@@ -315,6 +370,8 @@ class EstimatorAeroModel:
                        d_xy=float(header["d_xy"]), d_z=float(header["d_z"]), cd_area=float(header["cd_area"]),
                        k_inflow=float(header["k_inflow"]), eta=float(header["eta"]),
                        p_idle=float(header["p_idle"]), mlp=mlp, report=header.get("report", {}))
+        except ParameterError as e:
+            raise LogError(f"{path}: invalid aerodynamic model: {e}") from None
         except (KeyError, TypeError, ValueError) as e:
             raise LogError(f"{path}: incomplete aerodynamic model ({e})") from None
 

@@ -79,7 +79,9 @@ def calibrate_noise(
     rng = np.random.default_rng(seed)
     s = sensors.sample_std(dt)
     n = vehicle.n_rotors
-    T_settle = 6.0 / min(min(gains.k_f), min(gains.k_m))
+    # bounded whatever the gains: below 0.2 1/s the estimator is not settled in 30 s, and its noise
+    # there is smaller still, so the covariance stays an upper bound
+    T_settle = min(6.0 / min(min(gains.k_f), min(gains.k_m)), 30.0)
     # (a tolerance: a log's median step is 0.01 s only to rounding, and must give the same count)
     steps = int(math.ceil((T_settle + 1.0) / dt - 1e-6))
     keep = int(math.ceil(1.0 / dt - 1e-6))

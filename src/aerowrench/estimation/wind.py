@@ -191,6 +191,13 @@ class WindEstimator:
             raise ParameterError("aero_model", f"has {model.n_rotors} rotors, vehicle {vehicle.n_rotors}")
         if self.params.method == "mlp" and model.mlp is None:
             raise ParameterError("wind.method", "'mlp' needs a model file with a trained MLP")
+        if model.mlp is not None:
+            n = vehicle.n_rotors
+            q0 = np.array([1.0, 0.0, 0.0, 0.0])
+            m = model.mlp_features(np.zeros(n), np.zeros(n), q0, np.zeros(3)).shape[-1]
+            if model.mlp.W1.shape[1] != m:
+                raise ParameterError("aero_model.mlp", f"takes {model.mlp.W1.shape[1]} inputs; this vehicle "
+                                     f"gives {m}")
         s = sensors.sample_std(dt)
         m = vehicle.mass
         sig_om_T = 2 * vehicle.k_f * vehicle.hover_omega * s["omega"] * math.sqrt(vehicle.n_rotors)

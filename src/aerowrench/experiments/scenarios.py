@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from ..control import trajectories as traj
 from ..control.tracking import ControllerGains
@@ -34,8 +34,40 @@ __all__ = ["Scenario", "load_scenario", "scenario_dir", "models_dir", "list_scen
 Vec3 = tuple[float, float, float]
 
 
+def _find_bad(value, bools_ok: bool) -> str | None:
+    """Why a raw scenario value is refused (a boolean for a number, NaN or infinity), or None."""
+    if isinstance(value, bool):
+        return None if bools_ok else f"a boolean ({str(value).lower()}) where a number is expected"
+    if isinstance(value, float) and not math.isfinite(value):
+        return f"must be finite, got {value}"
+    if isinstance(value, list | tuple):
+        for v in value:
+            if isinstance(v, dict):
+                continue  # a table of its own: checked by its own model
+            bad = _find_bad(v, bools_ok)
+            if bad:
+                return bad
+    return None
+
+
 class _M(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _strict_values(cls, data):
+        """No boolean where a number belongs (pydantic would read ``true`` as 1), nothing non-finite."""
+        if not isinstance(data, dict):
+            return data
+        for name, value in data.items():
+            f = cls.model_fields.get(name)
+            if f is None:
+                continue
+            wants_bool = "bool" in str(f.annotation)
+            bad = _find_bad(value, wants_bool)
+            if bad:
+                raise ValueError(f"{name}: {bad}")
+        return data
 
 
 class VehicleSpec(_M):
@@ -534,6 +566,9 @@ def load_scenario(path: str | Path) -> Scenario:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    if not data:
+        raise ScenarioError(f"{path}: the file is empty: a scenario needs at least a [trajectory] (see "
+                            "the shipped scenarios, 'aerowrench list')")
     data.setdefault("name", path.stem)
     try:
         sc = Scenario.model_validate(data)

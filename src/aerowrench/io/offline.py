@@ -117,8 +117,16 @@ def run_observer(log, observer: Observer) -> pd.DataFrame:
 #: A vehicle whose thrust model gives more than this factor (or less than its inverse) of the thrust
 #: the accelerometer shows in the log's flight is reported: wrong vehicle, or wrong units.
 THRUST_MISMATCH_FACTOR = 1.3
+#: Fewer samples are refused.
+MIN_SAMPLES = 10
 #: Shorter logs (s) are estimated, with a warning that the noise calibration rests on little data.
 MIN_CALIBRATION_S = 5.0
+
+
+def _is_mass_normalised(vehicle: VehicleParams) -> bool:
+    from .identify import _is_mass_normalised as mn
+
+    return bool(mn(vehicle))
 
 
 def vehicle_warnings(log, vehicle: VehicleParams) -> list[str]:
@@ -219,6 +227,9 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
     if log.omega is not None and log.omega.shape[1] != veh.n_rotors:
         raise LogError(f"{path}: the log has {log.omega.shape[1]} rotors, vehicle {veh.name!r} has "
                        f"{veh.n_rotors}")
+    if len(log) < MIN_SAMPLES:
+        raise LogError(f"{path}: {len(log)} samples: at least {MIN_SAMPLES} are needed (the estimators need "
+                       "a history, the detectors calibrate on the log's own noise)")
     obs = make_observer(log, veh, observer)
     est = run_observer(log, obs)
     warnings = list(log.meta.get("warnings", [])) + vehicle_warnings(log, veh)
@@ -240,7 +251,8 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
     metrics = {
         "source": str(path), "samples": int(len(t)), "duration_s": float(t[-1] - t[0]),
         "estimator": obs.config.estimator, "vehicle": veh.name,
-        "mass_normalised": bool(info.get("mass_normalised", False)) and vehicle is None,
+        "mass_normalised": (bool(info.get("mass_normalised", False)) if vehicle is None
+                            else _is_mass_normalised(veh)),
         "observer": obs.describe(),
         "sensor_noise": None if noise is None else {
             "name": noise.name, "accel_std_m_s2": noise.accel_noise_density / math.sqrt(dt),
