@@ -331,8 +331,6 @@ def _check_channel(ch: str, v, t: float, last: dict, vc: ValiditySection, omega_
     if v is None:
         return
     a = np.asarray(v, dtype=float)
-    if ch == "power" and np.isnan(a).all():
-        return  # an optional channel not measured at this sample (a log's empty power cells)
     if ch == "omega" or ch == "power":
         lo, hi = float(a.min()), float(a.max())
         top = omega_max if ch == "omega" else vc.max_power
