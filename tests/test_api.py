@@ -36,3 +36,13 @@ def test_every_subpackage_name_resolves():
         m = importlib.import_module(f"aerowrench.{pkg}")
         for name in m.__all__:
             assert getattr(m, name) is not None, f"aerowrench.{pkg}.{name}"
+
+
+def test_lazy_mujoco_names_match_the_module():
+    import pytest
+
+    pytest.importorskip("mujoco")
+    import aerowrench.plant as plant
+    import aerowrench.plant.mujoco as mj
+
+    assert set(plant._MUJOCO_NAMES) == set(mj.__all__)

@@ -50,7 +50,7 @@ from pydantic import (
 
 from .errors import ParameterError, ScenarioError
 from .estimation.wind import WindEstimator, WindEstimatorParams, WindState
-from .estimation.wrench import ESTIMATORS, EstimatorGains, EstimatorState, estimator_update, initial_state
+from .estimation.wrench import EstimatorGains, EstimatorState, estimator_update, initial_state
 from .rotations import quat_exp, quat_mul, quat_to_rotmat
 from .sensors import SENSOR_PRESETS, Measurement, SensorParams
 from .vehicle import VehicleParams, rotor_wrench
@@ -567,8 +567,6 @@ class Observer:
                  sensors: SensorParams | None = None, noise_covariance=None, aero_model=None, hull=None):
         from .contact.detection import Chi2Detector, calibrate_noise
 
-        if config.estimator not in ESTIMATORS:  # pragma: no cover - pydantic refuses first
-            raise ParameterError("observer.estimator", f"unknown {config.estimator!r}")
         self.config = config
         self.vehicle = vehicle
         self.dt = float(config.dt or dt or 0.01)
@@ -769,17 +767,3 @@ class Observer:
         """Counts since the last reset (JSON-ready): dropped samples per channel, coasted, invalid."""
         return {"dropped_samples": dict(self.dropped), "coasted_samples": int(self.coasted_samples),
                 "invalid_samples": int(self.invalid_samples)}
-
-    def run(self, measurements, dt0: float | None = None):
-        """Estimates of a sequence of measurements (``dt`` from their own times; the first uses ``dt0``
-        or the second's step)."""
-        out = []
-        t_prev = None
-        ms = list(measurements)
-        if dt0 is None:
-            dt0 = float(ms[1].t - ms[0].t) if len(ms) > 1 else self.dt
-        for m in ms:
-            dt = dt0 if t_prev is None else float(m.t - t_prev)
-            out.append(self.step(m, dt))
-            t_prev = m.t
-        return out

@@ -10,35 +10,8 @@ estimated wrench and a particle filter for the contact point on the hull
 
 from __future__ import annotations
 
-from .detection import DETECTORS, Chi2Detector, SeedDetector, calibrate_noise
-from .localisation import (
-    LOCALISATION_COLUMNS,
-    ContactLocaliser,
-    ContactParticleFilter,
-    Hull,
-    VehicleGeometry,
-    candidate_points,
-    disturbance_contact_point,
-    line_of_action,
-    localisation_metrics,
-    vehicle_hull,
-)
+from . import detection, localisation
+from .detection import *  # noqa: F403  (re-exported: detection.__all__)
+from .localisation import *  # noqa: F403  (re-exported: localisation.__all__)
 
-__all__ = [
-    # detection
-    "SeedDetector",
-    "Chi2Detector",
-    "calibrate_noise",
-    "DETECTORS",
-    # localisation
-    "VehicleGeometry",
-    "Hull",
-    "vehicle_hull",
-    "line_of_action",
-    "candidate_points",
-    "ContactParticleFilter",
-    "ContactLocaliser",
-    "disturbance_contact_point",
-    "localisation_metrics",
-    "LOCALISATION_COLUMNS",
-]
+__all__ = [*detection.__all__, *localisation.__all__]

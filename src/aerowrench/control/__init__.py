@@ -9,19 +9,8 @@ the seed's helix, a lemniscate and waypoints, with analytic position, velocity a
 
 from __future__ import annotations
 
-from .tracking import SEED_GAINS, ControllerGains, TrackingController, controller_step
-from .trajectories import TRAJECTORIES, Helix, Hover, Lemniscate, Waypoints
+from . import tracking, trajectories
+from .tracking import *  # noqa: F403  (re-exported: tracking.__all__)
+from .trajectories import *  # noqa: F403  (re-exported: trajectories.__all__)
 
-__all__ = [
-    # tracking
-    "ControllerGains",
-    "SEED_GAINS",
-    "controller_step",
-    "TrackingController",
-    # trajectories
-    "Hover",
-    "Helix",
-    "Lemniscate",
-    "Waypoints",
-    "TRAJECTORIES",
-]
+__all__ = [*tracking.__all__, *trajectories.__all__]

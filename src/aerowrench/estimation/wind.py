@@ -275,43 +275,13 @@ class WindEstimator:
     def reset(self) -> None:
         """Forget every sample (the wrapper's state)."""
         self.state = self.initial_state()
-        self.last = WindOutput(np.zeros(3), np.zeros(3), np.zeros(3), 0.0, False)
 
-    def update(self, meas: Measurement, contact: bool) -> np.ndarray:
-        """One step at the nominal ``dt``; returns the wind estimate ``w_W`` (3,) m/s."""
-        self.state, self.last = self.step(self.state, meas, self.dt, contact)
-        return self.last.wind_W.copy()
-
-    @property
-    def x(self) -> np.ndarray:
-        return self.state.x
-
-    @property
-    def f_aero_W(self) -> np.ndarray:
-        return self.last.f_aero_W
-
-    @property
-    def m_aero_B(self) -> np.ndarray:
-        return self.last.m_aero_B
-
-    @property
-    def nis_force(self) -> float:
-        return self.last.nis_force
-
-    @property
-    def nis_power_avg(self) -> float:
-        return self.state.nis_power_avg
+    def update(self, meas: Measurement, contact: bool, dt: float | None = None) -> WindOutput:
+        """One step (``dt`` default: the nominal one) on the wrapper's own state."""
+        self.state, out = self.step(self.state, meas, self.dt if dt is None else dt, contact)
+        return out
 
     def _model_wrench(self, meas: Measurement, wind_W) -> tuple[np.ndarray, np.ndarray]:
         R = quat_to_rotmat(meas.q_WB)
         f, m, _ = model_eval(self.model, meas.omega, R.T @ (meas.v_W - wind_W))
         return R @ f, m
-
-    def airspeed_B(self, meas: Measurement) -> np.ndarray:
-        """Estimated airspeed in the body frame (3,) m/s."""
-        R = quat_to_rotmat(meas.q_WB)
-        return R.T @ (meas.v_W - self.state.x)
-
-    def aero_wrench(self, meas: Measurement) -> tuple[np.ndarray, np.ndarray]:
-        """Model aerodynamic force (world, N) and torque (body, N·m) at the estimated airspeed."""
-        return self._model_wrench(meas, self.state.x)

@@ -32,6 +32,7 @@ from ..errors import LogError, ParameterError
 from ..observer import Observer, ObserverConfig
 from ..sensors import SensorParams
 from ..vehicle import PRESETS, VehicleParams, get_preset
+from .ulog import MASS_NORMALISED_TAG
 
 __all__ = ["OfflineResult", "estimate_log", "run_observer", "sensor_noise_from_log", "identify_log",
            "resolve_vehicle", "LOG_DEFAULTS"]
@@ -121,12 +122,6 @@ THRUST_MISMATCH_FACTOR = 1.3
 MIN_SAMPLES = 10
 #: Shorter logs (s) are estimated, with a warning that the noise calibration rests on little data.
 MIN_CALIBRATION_S = 5.0
-
-
-def _is_mass_normalised(vehicle: VehicleParams) -> bool:
-    from .identify import _is_mass_normalised as mn
-
-    return bool(mn(vehicle))
 
 
 def vehicle_warnings(log, vehicle: VehicleParams) -> list[str]:
@@ -252,7 +247,7 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
         "source": str(path), "samples": int(len(t)), "duration_s": float(t[-1] - t[0]),
         "estimator": obs.config.estimator, "vehicle": veh.name,
         "mass_normalised": (bool(info.get("mass_normalised", False)) if vehicle is None
-                            else _is_mass_normalised(veh)),
+                            else MASS_NORMALISED_TAG in veh.name),
         "observer": obs.describe(),
         "sensor_noise": None if noise is None else {
             "name": noise.name, "accel_std_m_s2": noise.accel_noise_density / math.sqrt(dt),

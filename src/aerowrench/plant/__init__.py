@@ -12,76 +12,15 @@ contact (optional extra ``mujoco``: its names, :class:`MujocoPlant`, :class:`Wor
 from __future__ import annotations
 
 from .._lazy import lazy_names
-from .base import Plant, PlantTruth
-from .disturbances import (
-    BandLimitedRandom,
-    Box,
-    Constant,
-    DisturbanceSet,
-    HalfSinePulse,
-    Payload,
-    PiecewiseLinear,
-    PointForce,
-    Product,
-    Profile,
-    Torque,
-)
-from .dynamics import (
-    MAX_ITER_OBSERVE,
-    MAX_ITER_STEP,
-    RigidBodyPlant,
-    aero_truth,
-    external_wrench,
-    hover_state,
-    integrate,
-    state_derivative,
-)
+from . import base, disturbances, dynamics
+from .base import *  # noqa: F403  (re-exported: base.__all__)
+from .disturbances import *  # noqa: F403  (re-exported: disturbances.__all__)
+from .dynamics import *  # noqa: F403  (re-exported: dynamics.__all__)
 
-#: names of :mod:`aerowrench.plant.mujoco`, loaded lazily by :func:`__getattr__`
-_MUJOCO_NAMES = (
-    "MujocoPlant",
-    "World",
-    "Wall",
-    "Pole",
-    "Rod",
-    "Cable",
-    "build_mjcf",
-    "ned_to_mj",
-    "mj_to_ned",
-    "quat_ned_to_mj",
-    "quat_mj_to_ned",
-    "inertia_frd_to_flu",
-    "INTEGRATORS",
-)
+#: names of :mod:`aerowrench.plant.mujoco`, loaded on first use: MuJoCo is an optional extra
+_MUJOCO_NAMES = ("MujocoPlant", "World", "Wall", "Pole", "Rod", "Cable", "build_mjcf", "ned_to_mj",
+                 "mj_to_ned", "quat_ned_to_mj", "quat_mj_to_ned", "inertia_frd_to_flu", "INTEGRATORS")
 
-__all__ = [
-    # base
-    "Plant",
-    "PlantTruth",
-    # dynamics
-    "state_derivative",
-    "external_wrench",
-    "integrate",
-    "RigidBodyPlant",
-    "hover_state",
-    "aero_truth",
-    "MAX_ITER_STEP",
-    "MAX_ITER_OBSERVE",
-    # disturbances
-    "Profile",
-    "Constant",
-    "Box",
-    "HalfSinePulse",
-    "PiecewiseLinear",
-    "BandLimitedRandom",
-    "Product",
-    "PointForce",
-    "Torque",
-    "Payload",
-    "DisturbanceSet",
-    # mujoco (lazy)
-    *_MUJOCO_NAMES,
-]
-
+__all__ = [*base.__all__, *disturbances.__all__, *dynamics.__all__, *_MUJOCO_NAMES]
 
 __getattr__, __dir__ = lazy_names(__name__, dict.fromkeys(_MUJOCO_NAMES, "mujoco"))

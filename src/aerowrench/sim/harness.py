@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from ..contact.localisation import disturbance_contact_point
 from ..control import SEED_GAINS, ControllerGains, TrackingController
 from ..errors import ParameterError
 from ..observer import Observer, ObserverConfig
@@ -251,8 +252,6 @@ def simulate(
         if localise:
             c_true = tr.contact_point_B
             if c_true is None:
-                from ..contact.localisation import disturbance_contact_point
-
                 c_true = disturbance_contact_point(F_W[k, 0], F_B[k, 0], P_B, is_contact)
             row["true_contact_point_B"] = np.full(3, np.nan) if c_true is None else c_true
         row.update(t=t, ref_p_W=ref_p[k], ref_v_W=ref_v[k], ref_a_W=ref_a[k], ref_yaw=ref_yaw[k],
