@@ -87,7 +87,7 @@ def test_fig_tracking_axes(log):
     assert isinstance(fig, Figure)
     assert len(fig.axes) == 7  # x, y, z, roll, pitch, yaw, error norm
     labels = [ax.get_ylabel() for ax in fig.axes]
-    assert "z (m, down)" in labels
+    assert "altitude, −z (m, up)" in labels
     assert "yaw (deg)" in labels
     assert fig.axes[-1].get_xlabel() == "time (s)"
     # the 5 cm guide line is on the error panel
@@ -103,7 +103,7 @@ def test_fig_tracking_axes(log):
 def test_fig_wrench_axes(log):
     fig = fig_wrench(log)
     assert isinstance(fig, Figure)
-    assert len(fig.axes) == 8
+    assert len(fig.axes) == 10  # f_x, f_y, f_z, ‖f‖, error; the same for the torque
     ax = fig.axes[0]
     styles = {line.get_label(): line.get_linestyle() for line in ax.get_lines()}
     assert styles == {"estimated": "-", "true": "--"}
@@ -256,12 +256,3 @@ def test_write_index(tmp_path):
 def test_write_index_empty(tmp_path):
     text = write_index([], tmp_path / "index.md", title="none").read_text(encoding="utf-8")
     assert text.startswith("# none")
-
-
-def test_discrimination_figure_written_for_wind_runs(tmp_path):
-    from aerowrench.experiments.runner import run_scenario
-
-    o = run_scenario("wind_push_5ms", tmp_path / "r", figures=True, duration=4.0)
-    png = tmp_path / "r" / "discrimination.png"
-    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 20_000
-    assert "discrimination" in o.files

@@ -11,25 +11,36 @@ from .figures import (
     _ACTUAL,
     _RC,
     _TRUTH,
+    MIN_SPAN,
+    STARTUP_S,
+    _apply_limits,
+    _caption,
     _figure_legend,
     _mask,
     _new_figure,
+    _no_data,
     _set_time_limits,
     _shade_contact,
     _spans,
+    _startup_text,
     _time,
     _time_axes,
     _vec,
+    robust_limits,
 )
 
-__all__ = ["fig_discrimination"]
+__all__ = ["fig_discrimination", "has_discrimination"]
 
 
 def fig_discrimination(df: pd.DataFrame, title: str | None = None) -> Figure:
     """Wind (m/s, world NED), aerodynamic force and contact force (N, world), estimated vs true.
 
-    Three rows of x, y, z panels; contact spans shaded. Needs the ``est_wind_W_*``,
-    ``est_f_aero_W_*``, ``est_f_contact_W_*`` columns of a wind-estimation run.
+    Three rows of x, y, z panels (NED, z down), and a fourth with the wind estimation error
+    ``estimate − truth`` when the log has the true wind; contact spans shaded. Y limits:
+    :func:`~aerowrench.plots.figures.robust_limits` of the estimates after the start-up
+    (:data:`~aerowrench.plots.figures.STARTUP_S`: the wind filter converging from zero does not
+    set the wind axes) with the truth in full, floors of 1 m/s and 1 N. Needs the
+    ``est_wind_W_*``, ``est_f_aero_W_*``, ``est_f_contact_W_*`` columns of a wind-estimation run.
     """
     t = _time(df)
     contact = _mask(df, "true_contact")
@@ -37,9 +48,11 @@ def fig_discrimination(df: pd.DataFrame, title: str | None = None) -> Figure:
     rows = [("est_wind_W", "true_wind_W", "wind", "m/s"),
             ("est_f_aero_W", "true_f_aero_W", "aerodynamic force", "N"),
             ("est_f_contact_W", "true_f_contact_W", "contact force", "N")]
+    w_est, w_true = _vec(df, "est_wind_W"), _vec(df, "true_wind_W")
+    has_err = w_est is not None and w_true is not None
     with matplotlib.rc_context(_RC):
-        fig = _new_figure((11.0, 7.5), title)
-        gs = fig.add_gridspec(3, 3)
+        fig = _new_figure((11.0, 7.5 + 1.8 * has_err), title)
+        gs = fig.add_gridspec(3 + int(has_err), 3)
         axes = []
         for r, (eb, tb, name, unit) in enumerate(rows):
             est, true = _vec(df, eb), _vec(df, tb)
@@ -55,12 +68,34 @@ def fig_discrimination(df: pd.DataFrame, title: str | None = None) -> Figure:
                 if r == 0:
                     ax.set_title(f"{comp} (world NED)")
                 if est is None and true is None:
-                    ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center")
+                    _no_data(ax, "no data")
+                    continue
+                _apply_limits(ax, robust_limits(None if est is None else est[:, c], t=t,
+                                                startup_s=STARTUP_S,
+                                                include=[None if true is None else true[:, c]],
+                                                min_span=MIN_SPAN[unit]), unit,
+                              data=[None if est is None else est[:, c]])
+        if has_err:
+            err = w_est - w_true
+            for c, comp in enumerate("xyz"):
+                ax = fig.add_subplot(gs[3, c], sharex=axes[0])
+                axes.append(ax)
+                _shade_contact(ax, spans)
+                ax.plot(t, err[:, c], color="tab:red", linewidth=1.1, label="estimation error")
+                ax.axhline(0.0, color="0.3", linewidth=0.7)
+                ax.set_ylabel(f"ŵ_{comp} − w_{comp} (m/s)")
+                if c == 0:
+                    ax.set_title("wind estimation error (estimate − truth)", loc="left")
+                _apply_limits(ax, robust_limits(err[:, c], t=t, startup_s=STARTUP_S, include=[0.0],
+                                                min_span=MIN_SPAN["m/s"], center=0.0), "m/s",
+                              data=[err[:, c]])
         for ax in axes:
             _set_time_limits(ax, t)
         _time_axes(axes)
         fig.align_ylabels(axes)
         _figure_legend(fig, axes)
+        _caption(fig, f"Y limits: 0.5–99.5 % of the estimates after the first {_startup_text(t)} "
+                      "(the filter converging), truth in full, at least the span floor.")
     return fig
 
 
