@@ -30,10 +30,19 @@ def test_run_writes_log_metrics_figures(tmp_path):
     assert not list(out.glob(".*")), "no temporary files left"
 
 
-def test_unknown_estimator_exits_nonzero():
-    r = subprocess.run(RUN + ["run", "exp1_wind_hover", "--estimator", "kalman"], capture_output=True,
+def test_unknown_estimator_exits_2_with_one_line():
+    r = subprocess.run(RUN + ["run", "exp1_wind_hover", "--estimator", "hybird"], capture_output=True,
                        text=True)
-    assert r.returncode != 0 and "kalman" in r.stderr
+    assert r.returncode == 2
+    assert r.stderr.count("\n") == 1 and r.stderr.startswith("aerowrench: error: argument --estimator: ")
+    assert "'hybird'" in r.stderr and "did you mean 'hybrid'?" in r.stderr
+
+
+def test_bad_seed_in_a_subprocess_is_one_line():
+    r = subprocess.run(RUN + ["run", "steady_wind_random", "--seed", "-1"], capture_output=True, text=True)
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr == ("aerowrench: error: argument --seed: must be >= 0, got '-1' "
+                        "(see 'aerowrench run --help')\n")
 
 
 def test_malformed_scenario_exits_2(tmp_path):
@@ -54,7 +63,7 @@ def test_invalid_preset_value_exits_2(tmp_path):
 
 def test_unknown_scenario_exits_2():
     r = subprocess.run(RUN + ["run", "no_such_thing"], capture_output=True, text=True)
-    assert r.returncode == 2 and "no scenario" in r.stderr
+    assert r.returncode == 2 and "no scenario" in r.stderr and r.stderr.count("\n") == 1
 
 
 def test_physics_log_has_every_physics_step(tmp_path):

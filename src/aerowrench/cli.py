@@ -1,21 +1,68 @@
 """The ``aerowrench`` command line.
 
-Exit codes: 0 success; 2 bad input (parameter, scenario, log: the message
-names the field); 3 a run finished but failed its scenario checks (only with
-``--strict``).
+Exit codes: 0 success; 2 bad input (an argument, parameter, scenario, log, or an output that
+cannot be written: one line ``aerowrench: error: ...`` naming it and why); 3 a run finished but
+failed its scenario checks (only with ``--strict``); 130 interrupted (Ctrl-C), 143 terminated
+(SIGTERM). Outputs are whole or absent: an interrupted or failed command leaves no partial file
+or folder (see :mod:`aerowrench.atomic`).
 """
 
 from __future__ import annotations
 
 import argparse
+import math
+import re
+import signal
 import sys
 import time
 from pathlib import Path
 
 from . import __version__
-from .errors import AerowrenchError, ParameterError
+from .errors import AerowrenchError, ParameterError, did_you_mean
 
 EPILOG = "Units SI; world frame NED, body FRD, quaternions (w, x, y, z). Docs: README.md, docs/."
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse with one-line errors (``aerowrench: error: ...``, status 2) and 'did you mean'."""
+
+    def error(self, message):
+        m = re.search(r"invalid choice: '(.*?)' \(choose from (.*)\)", message)
+        if m:
+            message += did_you_mean(m[1], re.findall(r"'([^']*)'", m[2]))
+        message = " ".join(message.split())
+        self.exit(2, f"aerowrench: error: {message} (see '{self.prog} --help')\n")
+
+
+def _number(kind, lo=None, hi=None, lo_open=False, name=None):
+    """An argparse ``type=``: a finite int or float within [lo, hi] (``lo_open``: > lo)."""
+
+    def conv(text):
+        try:
+            v = kind(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(
+                f"expected {'an integer' if kind is int else 'a number'}, got {text!r}") from None
+        if kind is float and not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+        if lo is not None and (v <= lo if lo_open else v < lo):
+            raise argparse.ArgumentTypeError(f"must be {'>' if lo_open else '>='} {lo:g}, got {text!r}")
+        if hi is not None and v > hi:
+            raise argparse.ArgumentTypeError(f"must be <= {hi:g}, got {text!r}")
+        return v
+
+    conv.__name__ = name or kind.__name__
+    return conv
+
+
+#: argparse types: seeds, counts and workers are integers (seeds >= 0, counts >= 1); every float
+#: is finite.
+SEED = _number(int, 0, name="seed")
+COUNT = _number(int, 1, name="count")
+WORKERS = _number(int, 1, 1024, name="workers")
+FINITE = _number(float, name="finite")
+NONNEG = _number(float, 0.0, name="nonneg")
+POSITIVE = _number(float, 0.0, lo_open=True, name="positive")
 
 
 def _progress():
@@ -32,21 +79,17 @@ def _progress():
 
 
 def cmd_list(args) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
+    from ._term import console, print_scenarios
     from .estimation.wrench import ESTIMATORS
     from .experiments.scenarios import list_scenarios, load_scenario
     from .vehicle import PRESETS
 
-    con = Console()
-    tab = Table(title="scenarios")
-    for c in ("name", "paper", "vehicle", "duration (s)", "description"):
-        tab.add_column(c, overflow="fold")
+    con = console()
+    rows = []
     for p in list_scenarios():
         sc = load_scenario(p)
-        tab.add_row(sc.name, sc.paper, sc.vehicle.preset, f"{sc.sim.duration:g}", sc.description[:90])
-    con.print(tab)
+        rows.append((sc.name, sc.paper, sc.vehicle.preset, f"{sc.sim.duration:g}", sc.description))
+    print_scenarios(con, rows)
     con.print("vehicle presets: " + ", ".join(PRESETS))
     con.print("estimators: " + ", ".join(ESTIMATORS))
     return 0
@@ -74,15 +117,9 @@ SUMMARY_HEAD = ["scenario", "estimator", "vehicle", "force RMSE (N)", "torque RM
 
 
 def _print_summary(outs, title):
-    from rich.console import Console
-    from rich.table import Table
+    from ._term import console, print_table
 
-    tab = Table(title=title, title_justify="left")
-    for h in SUMMARY_HEAD:
-        tab.add_column(h)
-    for r in _summary_rows(outs):
-        tab.add_row(*r)
-    Console(width=max(160, Console().width)).print(tab)
+    print_table(console(), SUMMARY_HEAD, _summary_rows(outs), title)
 
 
 def _run_many(paths, out_root, args, title, seed_gains=False):
@@ -106,74 +143,89 @@ def _run_many(paths, out_root, args, title, seed_gains=False):
 
 
 def cmd_run(args) -> int:
+    from .atomic import check_output_dir
     from .experiments.scenarios import find_scenario, load_scenario
 
     path = find_scenario(args.scenario)
     load_scenario(path)  # validate before anything is written
-    out = Path(args.out) if args.out else Path("runs") / path.stem
+    out = check_output_dir(Path(args.out) if args.out else Path("runs") / path.stem)
     outs = _run_many([path], None, args, f"run {path.stem}")
     from .experiments.runner import write_run
 
     o = outs[0]
     o.files = write_run(o.scenario, o.result, o.checks, out, args.format, not args.no_figures)
-    print(f"wrote {out}/ ({', '.join(sorted(o.files))})")
+    from ._term import wrote_line
+
+    print(wrote_line(out, o.files))
     return 3 if (args.strict and not o.checks["all_passed"]) else 0
 
 
 def cmd_reproduce(args) -> int:
+    from .atomic import atomic_dir
     from .experiments.report import write_reproduction
     from .experiments.runner import paper_scenarios
 
     out = Path(args.out)
     t0 = time.perf_counter()
     paths = paper_scenarios()
-    outs = _run_many(paths, out, args, "seed paper experiments (aerowrench tuning)")
-    base = _run_many(paths, out / "seed_gains", args, "the same with the seed's own gains",
-                     seed_gains=True)
-    idx = write_reproduction(outs, out, base)
+    with atomic_dir(out) as tmp:  # the whole tree appears at the end, or not at all
+        outs = _run_many(paths, tmp, args, "seed paper experiments (aerowrench tuning)")
+        base = _run_many(paths, tmp / "seed_gains", args, "the same with the seed's own gains",
+                         seed_gains=True)
+        idx = write_reproduction(outs, tmp, base)
+    idx = out / Path(idx).relative_to(tmp)
     print(f"wrote {idx} and {len(outs)} run folders in {time.perf_counter() - t0:.1f} s")
     ok = all(o.checks["all_passed"] for o in outs)
     return 3 if (args.strict and not ok) else 0
 
 
 def cmd_sweep(args) -> int:
-    from rich.console import Console
-    from rich.table import Table
-
+    from ._term import console, print_table, wrote_line
+    from .atomic import check_output_dir
     from .experiments.runner import fmt_num
     from .experiments.scenarios import find_scenario, load_scenario
-    from .experiments.sweep import run_sweep
+    from .experiments.sweep import run_sweep, user_table
 
     path = find_scenario(args.scenario)
     load_scenario(path)
-    out = Path(args.out) if args.out else Path("runs") / f"sweep_{path.stem}"
+    out = check_output_dir(Path(args.out) if args.out else Path("runs") / f"sweep_{path.stem}")
     kw = {"estimator": args.estimator} if args.estimator else {}
     with _progress() as prog:
         task = prog.add_task(f"{path.stem} × {args.runs}", total=1.0)
         res = run_sweep(path, args.runs, out, base_seed=args.base_seed, workers=args.workers,
-                        window=args.window, progress=lambda f: prog.update(task, completed=f), **kw)
+                        window=args.window, tolerance=args.tolerance, latch=args.latch,
+                        progress=lambda f: prog.update(task, completed=f), **kw)
     s = res.summary
-    tab = Table(title=f"sweep {s['scenario']}: {s['runs']} runs, "
-                f"{s['contact_free_hours']:.2f} h contact-free", title_justify="left")
-    for h in ("detector", "contacts", f"detected ≤ {args.window:g} s", "rate (95 % CI)",
-              "median latency (s)", "false alarms", "per hour (95 % CI)"):
-        tab.add_column(h)
+    head = ("detector", "contacts", f"detected ≤ {args.window:g} s", "rate (95 % CI)",
+            "median latency (s)", "false alarms", "per hour (95 % CI)")
+    rows = []
     for name, d in s["detectors"].items():
         lo, hi = d["detection_rate_ci95"]
         flo, fhi = d["false_alarms_per_hour_ci95"]
-        tab.add_row(name, str(d["contacts"]), str(d["detected_within_window"]),
-                    f"{fmt_num(d['detection_rate'])} ({fmt_num(lo)}–{fmt_num(hi)})",
-                    fmt_num(d["median_latency_s"]), str(d["false_alarm_stretches"]),
-                    f"{fmt_num(d['false_alarms_per_hour'])} ({fmt_num(flo)}–{fmt_num(fhi)})")
-    Console(width=max(140, Console().width)).print(tab)
-    print(f"wrote {out}/ ({', '.join(sorted(res.files))})")
+        rows.append([name, str(d["contacts"]), str(d["detected_within_window"]),
+                     f"{fmt_num(d['detection_rate'])} ({fmt_num(lo)}–{fmt_num(hi)})",
+                     fmt_num(d["median_latency_s"]), str(d["false_alarm_stretches"]),
+                     f"{fmt_num(d['false_alarms_per_hour'])} ({fmt_num(flo)}–{fmt_num(fhi)})"])
+    print_table(console(), head, rows, f"sweep {s['scenario']}: {s['runs']} runs, "
+                f"{s['contact_free_hours']:.2f} h contact-free")
+    print_table(console(), *user_table(s))
+    print(wrote_line(out, res.files))
     return 0
 
 
 def cmd_wind_table(args) -> int:
-    from .atomic import write_json
+    from .atomic import check_output_file, write_json
+    from .experiments.scenarios import models_dir
     from .experiments.wind_table import format_table, steady_wind_table, summarise
+    from .vehicle import get_preset
 
+    get_preset(args.vehicle)  # a bad name fails here, not in every worker
+    model = models_dir() / f"{args.vehicle}.aero.npz"
+    if not model.exists():
+        raise ParameterError("--vehicle", f"preset {args.vehicle!r} has no shipped aerodynamic model "
+                                          f"({model.name}); the wind estimators need one")
+    if args.out:
+        check_output_file(args.out)
     rows = steady_wind_table(args.vehicle, tuple(args.methods), tuple(args.speeds), args.directions,
                              args.duration, workers=args.workers)
     summ = summarise(rows)
@@ -221,17 +273,17 @@ def add_observer_options(p) -> None:
     g.add_argument("--observer", default=None, metavar="FILE",
                    help="observer TOML (estimator, gains, detectors, [wind], [localisation])")
     g.add_argument("--estimator", choices=ESTIMATORS, default=None, help="default hybrid")
-    g.add_argument("--k-f", type=float, default=None, metavar="1/s", help="force gain (default 2)")
-    g.add_argument("--k-m", type=float, default=None, metavar="1/s", help="torque gain (default 6)")
+    g.add_argument("--k-f", type=POSITIVE, default=None, metavar="1/s", help="force gain (default 2)")
+    g.add_argument("--k-m", type=POSITIVE, default=None, metavar="1/s", help="torque gain (default 6)")
     g.add_argument("--noise", default=None,
                    help="detector calibration noise: log (the default), realistic or perfect")
-    g.add_argument("--false-alarms-per-hour", type=float, default=None, metavar="N",
+    g.add_argument("--false-alarms-per-hour", type=POSITIVE, default=None, metavar="N",
                    help="design false-alarm rate of the detectors (default 1)")
-    g.add_argument("--min-force", type=float, default=None, metavar="N",
+    g.add_argument("--min-force", type=NONNEG, default=None, metavar="N",
                    help="chi-square force floor (default 10%% of the weight)")
-    g.add_argument("--min-torque", type=float, default=None, metavar="N·m",
+    g.add_argument("--min-torque", type=NONNEG, default=None, metavar="N·m",
                    help="chi-square torque floor (default 2%% of weight × arm)")
-    g.add_argument("--seed-threshold", type=float, default=None, metavar="N·m",
+    g.add_argument("--seed-threshold", type=POSITIVE, default=None, metavar="N·m",
                    help="the seed detector's threshold (default 0.2)")
     g.add_argument("--aero-model", default=None, metavar="FILE",
                    help="aerodynamic model (.aero.npz from fit-aero, or a preset's shipped one): wind "
@@ -242,10 +294,17 @@ def add_observer_options(p) -> None:
 
 
 def cmd_estimate(args) -> int:
+    from .atomic import atomic_dir
     from .io.offline import estimate_log
 
-    res = estimate_log(args.log, vehicle=args.vehicle, out_dir=Path(args.out),
-                       observer=_observer_from_args(args), fmt=args.format, figures=not args.no_figures)
+    out = Path(args.out)
+    observer = _observer_from_args(args)
+    with atomic_dir(out) as tmp:  # whole or absent
+        res = estimate_log(args.log, vehicle=args.vehicle, out_dir=tmp, observer=observer,
+                           fmt=args.format, figures=not args.no_figures, frame=args.frame,
+                           quat_order=args.quat_order)
+    res.files = {k: out / Path(v).relative_to(tmp) if Path(v).is_relative_to(tmp) else v
+                 for k, v in res.files.items()}
     for w in res.warnings:
         print(f"aerowrench: warning: {w}", file=sys.stderr)
     for line in res.summary_lines():
@@ -254,16 +313,40 @@ def cmd_estimate(args) -> int:
 
 
 def cmd_identify(args) -> int:
+    from .atomic import check_output_file
     from .io.offline import identify_log
 
-    res = identify_log(args.log, out=Path(args.out), mass=args.mass)
+    actuator = None
+    if args.input is not None or args.thr_mdl_fac is not None or args.pwm_range is not None:
+        from .io.actuators import ActuatorModel
+
+        kw = {"kind": args.input or ("pwm" if args.pwm_range is not None else "motor_cmd")}
+        if args.pwm_range is not None:
+            kw.update(pwm_min=args.pwm_range[0], pwm_max=args.pwm_range[1])
+        actuator = ActuatorModel.px4(args.thr_mdl_fac or 0.0, **kw)
+    res = identify_log(args.log, out=check_output_file(args.out), mass=args.mass, vehicle=args.vehicle,
+                       frame=args.frame, quat_order=args.quat_order, actuator=actuator,
+                       figures=not args.no_figures)
+    for w in res.warnings:
+        print(f"aerowrench: warning: {w}", file=sys.stderr)
     for line in res.summary_lines():
         print(line)
     return 0
 
 
+def add_convention_options(p) -> None:
+    """``--frame`` / ``--quat-order`` of ``estimate`` and ``identify`` (CSV/Parquet logs)."""
+    from .io.tabular import FRAMES, QUAT_ORDERS
+
+    p.add_argument("--frame", choices=FRAMES, default=None,
+                   help="the log's world/body frames when the file does not declare them (default ned-frd)")
+    p.add_argument("--quat-order", choices=QUAT_ORDERS, default=None,
+                   help="the log's quaternion order when the file does not declare it (default wxyz)")
+
+
 def cmd_wind_tunnel(args) -> int:
     from .aero.windtunnel import TunnelConfig, run_tunnel, tunnel_points, write_dataset
+    from .atomic import check_output_file
     from .sensors import SENSOR_PRESETS
     from .vehicle import get_preset
 
@@ -275,6 +358,7 @@ def cmd_wind_tunnel(args) -> int:
             kw[k] = getattr(args, k)
     cfg = TunnelConfig(directions=args.directions, sensors=SENSOR_PRESETS[args.sensors], seed=args.seed, **kw)
     out = Path(args.out) if args.out else Path("runs") / "windtunnel" / f"{vehicle.name}.parquet"
+    check_output_file(out)
     n = len(tunnel_points(cfg))
     t0 = time.perf_counter()
     with _progress() as prog:
@@ -288,10 +372,11 @@ def cmd_wind_tunnel(args) -> int:
 
 def cmd_fit_aero(args) -> int:
     from .aero.windtunnel import comparison_table, fit_aero, read_dataset
+    from .atomic import check_output_file
 
     ds = read_dataset(args.dataset)
+    out = check_output_file(Path(args.out) if args.out else Path(args.dataset).with_suffix(".aero.npz"))
     model = fit_aero(ds, holdout=args.holdout, seed=args.seed, mlp=not args.no_mlp, hidden=args.hidden)
-    out = Path(args.out) if args.out else Path(args.dataset).with_suffix(".aero.npz")
     model.save(out)
     r = model.report
     print(f"{model.vehicle}: {r['n_train']} training and {r['n_test']} held-out conditions")
@@ -315,31 +400,33 @@ def _add_aero_commands(sub) -> None:
                        help="hold a vehicle in swept steady winds; write a calibration data set")
     p.add_argument("--vehicle", choices=sorted(PRESETS), default="seed", help="vehicle preset (default seed)")
     p.add_argument("--out", default=None, help="Parquet file (default runs/windtunnel/<vehicle>.parquet)")
-    p.add_argument("--speeds", type=float, nargs="+", default=None,
+    p.add_argument("--speeds", type=NONNEG, nargs="+", default=None,
                    help="horizontal wind speeds, m/s (default 0 1 2 3 4 5 6 8 10 12)")
-    p.add_argument("--directions", type=int, default=12, help="wind azimuths, evenly spaced (default 12)")
-    p.add_argument("--verticals", type=float, nargs="+", default=None,
+    p.add_argument("--directions", type=_number(int, 1, 3600), default=12,
+                   help="wind azimuths, evenly spaced (default 12)")
+    p.add_argument("--verticals", type=FINITE, nargs="+", default=None,
                    help="vertical wind components, m/s NED (+ = downdraft; default -1 0 1)")
-    p.add_argument("--loads", type=float, nargs="+", default=None,
+    p.add_argument("--loads", type=NONNEG, nargs="+", default=None,
                    help="extra weight as a fraction of the vehicle's, the thrust levels (default 0 0.3)")
-    p.add_argument("--settle-s", dest="settle_s", type=float, default=None,
+    p.add_argument("--settle-s", dest="settle_s", type=NONNEG, default=None,
                    help="hold before recording, s (default 6)")
-    p.add_argument("--record-s", dest="record_s", type=float, default=None,
+    p.add_argument("--record-s", dest="record_s", type=POSITIVE, default=None,
                    help="averaging window, s (default 2)")
     p.add_argument("--sensors", choices=sorted(SENSOR_PRESETS), default="realistic", help="sensor noise")
-    p.add_argument("--seed", type=int, default=0, help="sensor-noise seed")
-    p.add_argument("--workers", type=int, default=None, help="parallel processes (default: one per CPU)")
+    p.add_argument("--seed", type=SEED, default=0, help="sensor-noise seed (integer >= 0)")
+    p.add_argument("--workers", type=WORKERS, default=None, help="parallel processes (default: one per CPU)")
     p.set_defaults(func=cmd_wind_tunnel)
 
     p = sub.add_parser("fit-aero", help="identify the estimator's aero model and the airspeed MLP from a "
                                         "wind-tunnel data set")
     p.add_argument("dataset", help="Parquet file from 'aerowrench wind-tunnel'")
     p.add_argument("--out", default=None, help="model file (default <dataset>.aero.npz)")
-    p.add_argument("--holdout", type=float, default=0.25,
+    p.add_argument("--holdout", type=_number(float, 0.0, 0.9, lo_open=True), default=0.25,
                    help="fraction of (speed, direction) conditions held out for the comparison "
                         "(default 0.25)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the split and the MLP")
-    p.add_argument("--hidden", type=int, default=32, help="hidden units of the MLP (default 32)")
+    p.add_argument("--seed", type=SEED, default=0, help="seed of the split and the MLP (integer >= 0)")
+    p.add_argument("--hidden", type=_number(int, 1, 4096), default=32,
+                   help="hidden units of the MLP (default 32)")
     p.add_argument("--no-mlp", action="store_true", help="physical model only (no scikit-learn needed)")
     p.set_defaults(func=cmd_fit_aero)
 
@@ -347,7 +434,7 @@ def _add_aero_commands(sub) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from .estimation.wrench import ESTIMATORS
 
-    ap = argparse.ArgumentParser(
+    ap = _Parser(
         prog="aerowrench",
         description="External wrench estimation, wind/contact discrimination, contact detection and "
                     "wrench-compensating control for multirotors: simulate the seed paper's experiments "
@@ -361,8 +448,8 @@ def build_parser() -> argparse.ArgumentParser:
     def run_opts(p):
         p.add_argument("--estimator", choices=ESTIMATORS, default=None,
                        help="override the scenario's estimator")
-        p.add_argument("--seed", type=int, default=None,
-                       help="run seed: varies sensor noise and every random disturbance")
+        p.add_argument("--seed", type=SEED, default=None,
+                       help="run seed (integer >= 0): varies sensor noise and every random disturbance")
         p.add_argument("--format", choices=("parquet", "csv"), default="parquet", help="log format")
         p.add_argument("--no-figures", action="store_true", help="skip the PNG figures")
         p.add_argument("--strict", action="store_true", help="exit 3 if a scenario check fails")
@@ -388,22 +475,31 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("sweep", help="seeded Monte-Carlo runs of a scenario in parallel: rates, CIs, ROC")
     p.add_argument("scenario")
-    p.add_argument("--runs", type=int, default=100, help="number of seeded runs")
-    p.add_argument("--base-seed", type=int, default=1000, help="run i uses seed base_seed + i")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
-    p.add_argument("--window", type=float, default=0.1, help="detection window after onset (s)")
+    p.add_argument("--runs", type=_number(int, 1, 1_000_000), default=100,
+                   help="number of seeded runs (1 to 1,000,000)")
+    p.add_argument("--base-seed", type=SEED, default=1000,
+                   help="run i uses seed base_seed + i (integer >= 0)")
+    p.add_argument("--workers", type=WORKERS, default=None, help="processes (default: all cores)")
+    p.add_argument("--window", type=POSITIVE, default=0.1, help="detection window after onset (s, > 0)")
+    p.add_argument("--tolerance", type=NONNEG, default=0.5,
+                   help="a flag within this time of a contact is the contact's; beyond it, a false "
+                   "alarm (s, >= 0)")
+    p.add_argument("--latch", type=NONNEG, default=2.0,
+                   help="a run is latched when its flag stays up longer than this with no contact "
+                   "near (s, >= 0)")
     p.add_argument("--estimator", choices=ESTIMATORS, default=None)
     p.add_argument("--out", default=None, help="output folder (default runs/sweep_<scenario>)")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("wind-table", help="steady-wind accuracy of each online wind estimator (table)")
-    p.add_argument("--vehicle", default="seed")
+    p.add_argument("--vehicle", default="seed", help="vehicle preset with a shipped aerodynamic model")
     p.add_argument("--methods", nargs="+", default=["power", "force", "mlp", "fusion"],
                    choices=["power", "force", "mlp", "fusion"])
-    p.add_argument("--speeds", nargs="+", type=float, default=[0.0, 2.0, 4.0, 6.0, 8.0, 10.0], help="m/s")
-    p.add_argument("--directions", type=int, default=8)
-    p.add_argument("--duration", type=float, default=8.0, help="s per case")
-    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--speeds", nargs="+", type=NONNEG, default=[0.0, 2.0, 4.0, 6.0, 8.0, 10.0], help="m/s")
+    p.add_argument("--directions", type=_number(int, 1, 3600), default=8)
+    p.add_argument("--duration", type=_number(float, 3.0, 3600.0), default=8.0,
+                   help="s per case (3 to 3600; the estimate is averaged over the last 3 s)")
+    p.add_argument("--workers", type=WORKERS, default=2)
     p.add_argument("--out", default=None, help="JSON file for every case")
     p.set_defaults(func=cmd_wind_table)
 
@@ -413,14 +509,28 @@ def build_parser() -> argparse.ArgumentParser:
                    help="preset name or vehicle TOML (from 'aerowrench identify'); default: from the log")
     p.add_argument("--out", default="runs/estimate", help="output folder")
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet")
+    add_convention_options(p)
     add_observer_options(p)
     p.add_argument("--no-figures", action="store_true")
     p.set_defaults(func=cmd_estimate)
 
-    p = sub.add_parser("identify", help="identify a vehicle file (thrust model, drag) from a flight log")
+    p = sub.add_parser("identify", help="identify a vehicle file (thrust model and curve, motor lag, drag, "
+                       "torque bias, inertia) from a PX4 ULog or CSV/Parquet log")
     p.add_argument("log")
-    p.add_argument("--out", default="vehicle.toml", help="vehicle file to write")
-    p.add_argument("--mass", type=float, default=None, help="known mass (kg); else per unit mass")
+    p.add_argument("--out", default="vehicle.toml", help="vehicle file to write (and <out>.fit.png)")
+    p.add_argument("--mass", type=POSITIVE, default=None, help="known mass (kg); else per unit mass")
+    p.add_argument("--vehicle", default=None,
+                   help="preset or vehicle TOML giving geometry and limits (required for CSV/Parquet); "
+                        "its [actuator] table declares the input")
+    add_convention_options(p)
+    p.add_argument("--input", choices=("omega", "motor_cmd", "pwm", "thrust_sp"), default=None,
+                   help="which rotor input to identify the thrust model on (default: what the log has)")
+    p.add_argument("--thr-mdl-fac", type=float, default=None, metavar="F",
+                   help="declared thrust-curve shape rel = F·x² + (1-F)·x, kept when the flight does not "
+                        "span enough of the command range (default 0)")
+    p.add_argument("--pwm-range", type=float, nargs=2, default=None, metavar=("MIN", "MAX"),
+                   help="command range of meas_pwm_* (default 1000 2000)")
+    p.add_argument("--no-figures", action="store_true", help="skip the fit-report figure")
     p.set_defaults(func=cmd_identify)
     _add_aero_commands(sub)
     from .io.live import add_commands
@@ -429,17 +539,91 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def main(argv=None) -> int:
-    ap = build_parser()
-    args = ap.parse_args(argv)
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that temporaries are removed on the way out."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated(signum)
+
+
+def _one_line(msg, limit: int = 1000) -> str:
+    """A message on one line, its middle elided beyond ``limit`` characters."""
+    msg = " ".join(str(msg).split())
+    if len(msg) > limit:
+        msg = f"{msg[:limit // 2]} … {msg[-limit // 2:]}"
+    return msg
+
+
+def _validation_message(e) -> str:
+    """A pydantic ``ValidationError`` as ``Model.field: why`` (the first error, and a count)."""
+    errs = e.errors(include_url=False)
+    if not errs:
+        return str(e)
+    first = errs[0]
+    loc = ".".join(str(x) for x in first.get("loc", ()))
+    msg = f"{e.title}{'.' + loc if loc else ''}: {first.get('msg', 'invalid')}"
+    if "input" in first and not isinstance(first["input"], dict | list):
+        msg += f" (got {first['input']!r})"
+    if len(errs) > 1:
+        msg += f"; and {len(errs) - 1} more"
+    return msg
+
+
+def error_message(e: BaseException) -> str | None:
+    """The one-line message of a user-facing error (``None`` for anything else, a bug)."""
+    if isinstance(e, AerowrenchError):
+        return str(e)
     try:
-        return args.func(args)
-    except AerowrenchError as e:
-        print(f"aerowrench: error: {e}", file=sys.stderr)
-        return 2
-    except FileNotFoundError as e:
-        print(f"aerowrench: error: {e}", file=sys.stderr)
-        return 2
+        from pydantic import ValidationError
+    except ImportError:  # pragma: no cover - pydantic is a dependency
+        ValidationError = ()  # noqa: N806
+    if ValidationError and isinstance(e, ValidationError):
+        return _validation_message(e)
+    if isinstance(e, OSError):
+        name = e.filename if e.filename is not None else None
+        why = e.strerror or str(e) or type(e).__name__
+        return f"{name}: {why}" if name is not None else why
+    return None
+
+
+def main(argv=None) -> int:
+    """Run the command line; returns the exit status (see the module's docstring)."""
+    import threading
+
+    in_main = threading.current_thread() is threading.main_thread()
+    old_term = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
+    try:
+        try:
+            ap = build_parser()
+            args = ap.parse_args(argv)
+        except SystemExit as e:  # --help, --version, or a one-line argument error
+            return e.code if isinstance(e.code, int) else (0 if e.code is None else 2)
+        try:
+            return args.func(args)
+        except BrokenPipeError:  # the reader went away (`aerowrench list | head`)
+            import os
+
+            try:
+                os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            except OSError:
+                pass
+            return 0
+        except Exception as e:  # noqa: BLE001 - user-facing ones become one line; others re-raised
+            msg = error_message(e)
+            if msg is None:
+                raise
+            print(f"aerowrench: error: {_one_line(msg)}", file=sys.stderr)
+            return 2
+    except KeyboardInterrupt:
+        print("aerowrench: interrupted", file=sys.stderr)
+        return 130
+    except Terminated:
+        print("aerowrench: terminated", file=sys.stderr)
+        return 143
+    finally:
+        if in_main and old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
 
 
 if __name__ == "__main__":

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..atomic import write_frame, write_json
+from ..atomic import atomic_dir, check_output_dir, write_frame, write_json
 from ..sim.harness import SimResult, simulate
 from .scenarios import Scenario, find_scenario, list_scenarios, load_scenario
 
@@ -45,9 +45,19 @@ def evaluate_checks(sc: Scenario, metrics: dict, detector: str = "chi2") -> dict
 
 
 def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
-              fmt: str = "parquet", figures: bool = True) -> dict:
-    """Write ``log.<fmt>``, ``metrics.json`` and the figures into ``out_dir``."""
+              fmt: str = "parquet", figures: bool = True, *, atomic: bool = True) -> dict:
+    """Write ``log.<fmt>``, ``metrics.json`` and the figures into ``out_dir``; returns their paths.
+
+    With ``atomic`` (the default) the files are written into a temporary sibling folder renamed
+    to ``out_dir`` when all are written (an earlier run's folder there is replaced only then), so
+    an interrupted or failed write leaves either no folder or a complete one
+    (:func:`aerowrench.atomic.atomic_dir`). Without, they are written into ``out_dir`` directly.
+    """
     out_dir = Path(out_dir)
+    if atomic:
+        with atomic_dir(out_dir) as tmp:
+            files = write_run(sc, res, checks, tmp, fmt, figures, atomic=False)
+        return {k: out_dir / Path(v).relative_to(tmp) for k, v in files.items()}
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {}
     files["log"] = write_frame(res.log, out_dir / f"log.{fmt}")
@@ -84,6 +94,8 @@ def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | 
     built-in otherwise. MuJoCo runs of scenarios with world contacts also localise the contact.
     """
     sc = path_or_name if isinstance(path_or_name, Scenario) else load_scenario(find_scenario(path_or_name))
+    if out_dir is not None:
+        check_output_dir(out_dir)  # before the simulation, not after
     if seed is not None:
         sc = sc.with_seed(seed)
     pl = sc.build_plant(plant, overrides.get("dt_physics"))
@@ -92,7 +104,8 @@ def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | 
     extra = {}
     if pl is not None:
         extra["plant"] = pl
-    veh = sc.build_vehicle()
+    veh = sc.build_plant_vehicle()  # the nominal vehicle unless [mismatch] perturbs the plant
+    extra.update(sc.model_kwargs(pl))
     wind = sc.build_wind()
     if wind is not None:
         extra["wind"] = wind

@@ -17,11 +17,12 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import write_json
+from ..atomic import atomic_dir, check_output_dir, write_json
+from ..errors import ParameterError, did_you_mean
 from ..estimation.wind import WindEstimatorParams
-from ..sim.metrics import edges, quiet_mask
+from ..sim.metrics import CONTACT_TOL_S, LATCH_S, edges, flag_figures, quiet_mask
 
-__all__ = ["wilson", "run_sweep", "SweepResult", "roc_curve"]
+__all__ = ["wilson", "run_sweep", "SweepResult", "roc_curve", "user_summary", "user_table"]
 
 
 def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -36,7 +37,8 @@ def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
 
 
 def _one(args):
-    path, seed, window, kw = args
+    path, seed, window, kw = args[:4]
+    tol, latch = args[4] if len(args) > 4 else (CONTACT_TOL_S, LATCH_S)
     from .runner import run_scenario
 
     o = run_scenario(path, None, seed=seed, figures=False, **kw)
@@ -48,7 +50,12 @@ def _one(args):
     r, _ = edges(contact)
     w = int(round(window / dt))
     out = {"seed": seed, "metrics": {k: v for k, v in o.result.metrics.items() if not isinstance(v, list)},
-           "latencies": {}, "onset_max": {}, "quiet_max": {}, "quiet_s": 0.0}
+           "latencies": {}, "onset_max": {}, "quiet_max": {}, "quiet_s": 0.0, "user": {}}
+    if "wind_speed_rmse_m_s" in o.result.metrics:
+        out["wind_speed_rmse_m_s"] = float(o.result.metrics["wind_speed_rmse_m_s"])
+    mm = o.scenario.draw_mismatch()
+    if mm:
+        out["mismatch"] = mm
     start = -math.inf
     if "est_wind_W_x" in log.columns:
         dist = contact  # with discrimination the detectors look for contact, wind is not a positive
@@ -62,6 +69,8 @@ def _one(args):
         out["onset_max"][name] = [float(stat[k:k + w + 1].max() / thr) for k in r]
         out["quiet_max"][name] = [float(stat[a:b].max() / thr) for a, b in zip(qr, qf, strict=True) if b > a]
         out["latencies"][name] = o.result.metrics.get(f"{name}_detection_latencies_s", [])
+        # every sample, contacts included: what a user sees of the flag
+        out["user"][name] = flag_figures(t, log[f"det_{name}_flag"].to_numpy(), dist, tol, latch)
     return out
 
 
@@ -90,27 +99,48 @@ class SweepResult:
 
 
 def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int = 1000,
-              workers: int | None = None, window: float = 0.1, progress=None, **kw) -> SweepResult:
-    """Run ``n_runs`` seeded variations of a scenario: rates with 95 % intervals, ROC per detector."""
+              workers: int | None = None, window: float = 0.1, progress=None,
+              tolerance: float = CONTACT_TOL_S, latch: float = LATCH_S, **kw) -> SweepResult:
+    """Run ``n_runs`` seeded variations of a scenario: rates with 95 % intervals, ROC per detector.
+
+    ``path``: a scenario file or name, or a :class:`~aerowrench.experiments.scenarios.Scenario`.
+    Besides the detection figures, each detector's summary holds what a user suffers, counted over
+    every sample (contacts included; :func:`aerowrench.sim.metrics.flag_figures`): false stretches
+    per hour (flags farther than ``tolerance`` s from every contact), release-time percentiles
+    and latched runs (flag up more than ``latch`` s with no contact near).
+    """
     from .scenarios import find_scenario, load_scenario
 
-    p = find_scenario(str(path))
-    sc = load_scenario(p)
-    workers = workers or max(1, (os.cpu_count() or 1))
-    jobs = [(str(p), base_seed + i, window, kw) for i in range(n_runs)]
-    runs = []
-    if workers == 1:
-        for j in jobs:
-            runs.append(_one(j))
-            if progress:
-                progress(len(runs) / n_runs)
+    _check_int("n_runs", n_runs, 1)
+    _check_int("base_seed", base_seed, 0)
+    if workers is not None:
+        _check_int("workers", workers, 1)
+    if isinstance(window, bool) or not isinstance(window, int | float) or not (0 < window < math.inf):
+        raise ParameterError("window", f"must be a finite number of seconds > 0, got {window!r}")
+    from .scenarios import Scenario
+
+    for name, v in (("tolerance", tolerance), ("latch", latch)):
+        if isinstance(v, bool) or not isinstance(v, int | float) or not (0 <= v < math.inf):
+            raise ParameterError(name, f"must be a finite number of seconds >= 0, got {v!r}")
+    if isinstance(path, Scenario):
+        sc = p = path
     else:
-        with ProcessPoolExecutor(max_workers=workers) as ex:
-            futs = [ex.submit(_one, j) for j in jobs]
-            for fu in as_completed(futs):
-                runs.append(fu.result())
-                if progress:
-                    progress(len(runs) / n_runs)
+        p = find_scenario(str(path))
+        sc = load_scenario(p)
+    if out_dir is not None:
+        check_output_dir(out_dir)  # before any run, not after
+    est = kw.get("estimator")
+    if est is not None:  # a bad name fails here, not in every worker
+        from ..estimation.wrench import ESTIMATORS
+
+        if est not in ESTIMATORS:
+            raise ParameterError("estimator", f"unknown estimator {est!r}; known: "
+                                 f"{', '.join(ESTIMATORS)}{did_you_mean(est, ESTIMATORS)}")
+    workers = min(workers or max(1, (os.cpu_count() or 1)), n_runs)
+    src = sc if isinstance(path, Scenario) else str(p)
+    jobs = [(src, base_seed + i, window, kw, (tolerance, latch)) for i in range(n_runs)]
+    runs = []
+    runs = pool_map(_one, jobs, workers, progress)
     runs.sort(key=lambda r: r["seed"])
     quiet_h = sum(r["quiet_s"] for r in runs) / 3600.0
     summary = {"scenario": sc.name, "runs": n_runs, "base_seed": base_seed, "window_s": window,
@@ -133,19 +163,141 @@ def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int 
             "roc": {"threshold_scale": s.tolist(), "detection_rate": tpr.tolist(),
                     "false_alarms_per_hour": fph.tolist()},
         }
+        summary["detectors"][name].update(user_summary(runs, name))
+    summary.update(contact_tolerance_s=tolerance, latch_s=latch)
+    wsr = [r["wind_speed_rmse_m_s"] for r in runs if "wind_speed_rmse_m_s" in r]
+    if wsr:  # runs of equal length: the pooled RMSE is the root of the mean square
+        v = np.asarray(wsr, dtype=float)
+        summary["wind_speed_rmse_m_s"] = {"pooled": float(np.sqrt(np.nanmean(v**2))),
+                                          "p95": float(np.nanpercentile(v, 95)), "max": float(np.nanmax(v))}
     for key in ("position_rmse_m", "force_rmse_N", "torque_rmse_Nm"):
         v = np.array([r["metrics"][key] for r in runs], dtype=float)
         summary[key] = {"mean": float(np.nanmean(v)), "p95": float(np.nanpercentile(v, 95))}
     res = SweepResult(sc.name, runs, summary)
-    if out_dir is not None:
-        out_dir = Path(out_dir)
-        res.files["summary"] = write_json(out_dir / "sweep.json", summary)
-        res.files["runs"] = write_json(out_dir / "runs.json", runs)
+    if out_dir is not None:  # whole or absent: a temporary folder renamed into place
         from ..plots import save_figure
         from ..plots.roc import fig_roc
 
-        res.files["roc"] = save_figure(fig_roc(summary), out_dir / "roc.png")
+        out_dir = Path(out_dir)
+        with atomic_dir(out_dir) as tmp:
+            write_json(tmp / "sweep.json", summary)
+            write_json(tmp / "runs.json", runs)
+            save_figure(fig_roc(summary), tmp / "roc.png")
+        res.files = {"summary": out_dir / "sweep.json", "runs": out_dir / "runs.json",
+                     "roc": out_dir / "roc.png"}
     return res
+
+
+def _quantile(x: np.ndarray, q: float) -> float:
+    """Empirical quantile without interpolation (an infinite release stays infinite)."""
+    return float(np.quantile(x, q, method="inverted_cdf")) if x.size else math.nan
+
+
+def user_summary(runs: list, name: str) -> dict:
+    """One detector's user-facing figures over the runs of a sweep (from each run's ``user``).
+
+    Returns false stretches (all samples, contacts included), their rate per hour of flight
+    farther than the tolerance from every contact with its Poisson 95 % interval, flagged seconds
+    there, release-time median/p90/p99 (s; empirical quantiles, inf where a flag never dropped),
+    and the latched runs with their seeds.
+    """
+    u = [r["user"][name] for r in runs if name in r.get("user", {})]
+    fs = sum(x["false_stretches"] for x in u)
+    hours = sum(x["exposure_s"] for x in u) / 3600.0
+    rel = np.array(sorted(v for x in u for v in x["release_s"]), dtype=float)
+    latched = [r["seed"] for r in runs if r.get("user", {}).get(name, {}).get("latched")]
+    return {
+        "false_stretches_all": fs, "flight_hours_outside_contact": hours,
+        "false_stretches_per_hour_all": fs / hours if hours > 0 else math.nan,
+        "false_stretches_per_hour_all_ci95": _poisson_ci(fs, hours),
+        "false_flag_s": float(sum(x["false_flag_s"] for x in u)),
+        "release_s": {"contacts": int(rel.size), "median": _quantile(rel, 0.5), "p90": _quantile(rel, 0.9),
+                      "p99": _quantile(rel, 0.99), "max": float(rel.max()) if rel.size else math.nan,
+                      "never_dropped": int(np.isinf(rel).sum())},
+        "latched_runs": len(latched), "latched_seeds": latched,
+        "latched_at_end_runs": sum(1 for x in u if x["latched_at_end"]),
+    }
+
+
+def user_table(summary: dict) -> tuple[tuple[str, ...], list[list[str]], str]:
+    """The user-facing figures of a sweep summary as a table: ``(head, rows, title)``, one row per
+    detector: false stretches over all samples and per hour, release percentiles, latched runs,
+    with the wind speed RMSE in the title."""
+    from .runner import fmt_num
+
+    tol, latch = summary.get("contact_tolerance_s", CONTACT_TOL_S), summary.get("latch_s", LATCH_S)
+    title = (f"what a user sees (every sample, contacts included; false = farther than {tol:g} s from "
+             f"a contact; latched = up > {latch:g} s with no contact)")
+    w = summary.get("wind_speed_rmse_m_s")
+    if w:
+        title += f"; wind speed RMSE {fmt_num(w['pooled'])} m/s (run p95 {fmt_num(w['p95'])})"
+    head = ("detector", "false stretches", "per hour (95 % CI)", "false flag (s)", "releases",
+            "release median / p90 / p99 (s)", "never dropped", "latched runs")
+    rows = []
+    for name, d in summary["detectors"].items():
+        if "false_stretches_all" not in d:
+            continue
+        lo, hi = d["false_stretches_per_hour_all_ci95"]
+        r = d["release_s"]
+        rows.append([name, str(d["false_stretches_all"]),
+                     f"{fmt_num(d['false_stretches_per_hour_all'])} ({fmt_num(lo)}–{fmt_num(hi)})",
+                     fmt_num(d["false_flag_s"]), str(r["contacts"]),
+                     f"{fmt_num(r['median'])} / {fmt_num(r['p90'])} / {fmt_num(r['p99'])}",
+                     str(r["never_dropped"]), f"{d['latched_runs']} of {summary['runs']}"])
+    return head, rows, title
+
+
+def _check_int(name: str, v, lo: int) -> None:
+    if isinstance(v, bool) or not isinstance(v, int | np.integer) or v < lo:
+        raise ParameterError(name, f"must be an integer >= {lo}, got {v!r}")
+
+
+def pool_map(fn, jobs: list, workers: int = 1, progress=None) -> list:
+    """``[fn(j) for j in jobs]`` in ``workers`` processes (in order); ``progress(fraction)`` after each.
+
+    An error in a worker reaches the caller as raised (the project's errors pickle intact); an
+    error or interruption (Ctrl-C, SIGTERM) in the caller cancels the jobs not started and ends
+    the workers at once rather than waiting for them.
+    """
+    jobs = list(jobs)
+    out = [None] * len(jobs)
+    if workers <= 1 or len(jobs) <= 1:
+        for i, j in enumerate(jobs):
+            out[i] = fn(j)
+            if progress:
+                progress((i + 1) / len(jobs))
+        return out
+    ex = ProcessPoolExecutor(max_workers=min(workers, len(jobs)), initializer=_worker_init)
+    try:
+        futs = {ex.submit(fn, j): i for i, j in enumerate(jobs)}
+        for n, fu in enumerate(as_completed(futs), 1):
+            out[futs[fu]] = fu.result()
+            if progress:
+                progress(n / len(jobs))
+    except BaseException:
+        _stop_pool(ex)
+        raise
+    ex.shutdown(wait=True)
+    return out
+
+
+def _worker_init() -> None:
+    """Workers leave Ctrl-C and SIGTERM to the parent, which stops them."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+
+
+def _stop_pool(ex: ProcessPoolExecutor) -> None:
+    """Cancel what has not started and end the running workers (on an error or interruption)."""
+    procs = list((getattr(ex, "_processes", None) or {}).values())
+    ex.shutdown(wait=False, cancel_futures=True)
+    for pr in procs:
+        if pr.is_alive():
+            pr.terminate()
+    for pr in procs:
+        pr.join(timeout=5)
 
 
 def _poisson_ci(k: int, hours: float) -> list[float]:

@@ -9,7 +9,6 @@ between estimate and truth, counted only above 2 m/s (below it the direction mea
 from __future__ import annotations
 
 import math
-from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
@@ -53,10 +52,9 @@ def steady_wind_table(vehicle: str = "seed", methods=("power", "force", "mlp", "
     path = str(model_path or models_dir() / f"{vehicle}.aero.npz")
     jobs = [(vehicle, m, float(s), 2 * math.pi * k / directions, duration, average_s, 100 + i, path)
             for m in methods for i, (s, k) in enumerate((s, k) for s in speeds for k in range(directions))]
-    if workers > 1:
-        with ProcessPoolExecutor(workers) as ex:
-            return list(ex.map(steady_wind_case, jobs))
-    return [steady_wind_case(j) for j in jobs]
+    from .sweep import pool_map  # stops its workers on Ctrl-C / SIGTERM
+
+    return pool_map(steady_wind_case, jobs, workers)
 
 
 def summarise(rows: list[dict]) -> list[dict]:

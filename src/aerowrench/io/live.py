@@ -780,6 +780,8 @@ def add_commands(subparsers, *, observer_options=None, observer_config=None) -> 
     ``observer_options(parser)``, if given, adds the observer options to ``live`` instead of its
     own ``--observer FILE``; ``observer_config(args)`` then turns them into an ``ObserverConfig``.
     """
+    from ..cli import NONNEG, POSITIVE, _number
+
     p = subparsers.add_parser(
         "live", help="estimate online from a vehicle's MAVLink stream and publish the estimates back",
         description="Assemble measurements from a PX4/ArduPilot MAVLink stream, run the observer on "
@@ -787,7 +789,7 @@ def add_commands(subparsers, *, observer_options=None, observer_config=None) -> 
                     "AW_VALID (NAMED_VALUE_FLOAT). Docs: docs/live.md.")
     p.add_argument("--mavlink", required=True, metavar="URL",
                    help="pymavlink URL: udpin:0.0.0.0:14550, tcp:HOST:PORT, /dev/ttyACM0, ...")
-    p.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
+    p.add_argument("--baud", type=_number(int, 1), default=57600, help="serial baud rate (default 57600)")
     p.add_argument("--vehicle", default=None, metavar="PRESET|FILE",
                    help="vehicle preset or TOML file; default: from the stream's PX4 parameters "
                         "(mass-normalised)")
@@ -797,8 +799,8 @@ def add_commands(subparsers, *, observer_options=None, observer_config=None) -> 
         observer_options(p)
     p.add_argument("--record", default=None, metavar="FILE",
                    help="write samples and estimates to this .csv/.parquet at the end")
-    p.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
-    p.add_argument("--idle-timeout", dest="idle_timeout", type=float, default=None, metavar="S",
+    p.add_argument("--duration", type=POSITIVE, default=None, metavar="S", help="stop after S seconds")
+    p.add_argument("--idle-timeout", dest="idle_timeout", type=POSITIVE, default=None, metavar="S",
                    help="stop when nothing has arrived for S seconds")
     p.add_argument("--rotor-source", dest="rotor_source", choices=("actuators", "esc"),
                    default="actuators",
@@ -814,6 +816,6 @@ def add_commands(subparsers, *, observer_options=None, observer_config=None) -> 
                                           "battery_status as MAVLink, paced by their timestamps.")
     p.add_argument("log", help="PX4 .ulg file")
     p.add_argument("--mavlink", required=True, metavar="URL", help="e.g. udpout:127.0.0.1:14550")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--speed", type=NONNEG, default=1.0,
                    help="1: real time, 10: ten times faster, 0: as fast as the pacing allows")
     p.set_defaults(func=cmd_replay)
