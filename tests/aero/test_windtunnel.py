@@ -89,21 +89,27 @@ def test_dataset_holds_measurements_not_the_plant_coefficients(tunnel):
 
 
 def test_fit_recovers_the_plants_rotor_drag_despite_the_model_mismatch(model):
-    """Tolerances: rotor drag 5 %, body drag area 25 %, overall power efficiency 10 %; the model differs
-    from the plant in structure (lumped at the CoM, no reaction-torque change) and is fitted on
-    noisy sensors (realistic) and the estimator's own force estimate."""
-    assert model.d_xy == pytest.approx(PLANT.rotor_drag[0], rel=0.05)
-    assert model.cd_area == pytest.approx(PLANT.cd_area, rel=0.25)
-    assert model.eta == pytest.approx(PLANT.motor.eta_prop * PLANT.motor.eta_motor, rel=0.10)
-    assert model.k_inflow == pytest.approx(PLANT.k_inflow, rel=0.25)
+    """The fit recovers the tunnel plant's coefficients, which it never sees, to about 1 %.
+
+    Measured on this sweep (realistic sensors, the estimator's own force estimate): rotor drag
+    +0.30 %, body drag area +0.58 %, overall power efficiency -0.37 %, inflow gain +1.04 %; the
+    tolerances are about twice that. In the steady tunnel the model's structural differences from the
+    plant (lumped at the CoM, no reaction-torque change) vanish, hence the < 1 % of docs/windtunnel.md.
+    """
+    assert model.d_xy == pytest.approx(PLANT.rotor_drag[0], rel=0.006)
+    assert model.cd_area == pytest.approx(PLANT.cd_area, rel=0.010)
+    assert model.eta == pytest.approx(PLANT.motor.eta_prop * PLANT.motor.eta_motor, rel=0.007)
+    assert model.k_inflow == pytest.approx(PLANT.k_inflow, rel=0.02)
     for other in AERO_PRESETS.values():  # it is nobody's preset value
         assert abs(model.d_xy - other.rotor_drag[0]) > 0.1 * other.rotor_drag[0]
     rep = model.report
-    assert rep["n_test"] > 0 and max(rep["force_residual_rms_N"]) < 0.05
+    # measured: force residual at most 0.0117 N RMS per axis; held-out airspeed from the force model
+    # 0.025 m/s RMSE, direction at most 0.61°
+    assert rep["n_test"] > 0 and max(rep["force_residual_rms_N"]) < 0.02
     rows = {r["method"]: r for r in rep["comparison"]}
     assert set(rows) == {"force", "force+power", "mlp"}
-    assert rows["force"]["speed_rmse_mps"] < 0.3
-    assert math.degrees(rows["force"]["direction_err_max_rad"]) < 5.0
+    assert rows["force"]["speed_rmse_mps"] < 0.05
+    assert math.degrees(rows["force"]["direction_err_max_rad"]) < 1.2
     table = comparison_table(rep["comparison"])
     assert table.count("\n") == 4 and "| mlp |" in table
 

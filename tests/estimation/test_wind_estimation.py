@@ -1,4 +1,4 @@
-"""Online wind estimation, discrimination and contact detection in wind (issue 3).
+"""Online wind estimation, discrimination and contact detection in wind.
 
 The estimator's aerodynamic model is the one fitted in the virtual wind tunnel
 (aerowrench/aero/models/seed.aero.npz, from `aerowrench wind-tunnel` + `aerowrench fit-aero`), never
@@ -137,12 +137,21 @@ def test_push_through_com_in_wind_detected():
 
 
 def test_steady_wind_accuracy_fusion_and_force():
-    """Steady wind up to 10 m/s: speed RMSE <= 0.5 m/s, direction error <= 15° above 2 m/s (shortened)."""
+    """Steady wind 0-10 m/s, 4 directions, 6 s runs (the docs' requirement: speed RMSE <= 0.5 m/s,
+    direction <= 15° above 2 m/s).
+
+    Measured: speed RMSE 0.089 m/s (fusion and force alike), vector RMSE 0.096 m/s, direction at most
+    0.68°, no false alarm; the tolerances are about 1.7× that.
+    """
     rows = steady_wind_table(methods=("fusion", "force"), speeds=(0.0, 3.0, 6.0, 10.0), directions=4,
                              duration=6.0)
-    for s in summarise(rows):
-        assert s["speed_rmse_m_s"] <= 0.5, s
-        assert s["direction_max_deg"] <= 15.0, s
+    summary = summarise(rows)
+    assert {s["method"] for s in summary} == {"fusion", "force"}
+    for s in summary:
+        assert s["cases"] == 16, s
+        assert s["speed_rmse_m_s"] <= 0.15, s
+        assert s["vector_rmse_m_s"] <= 0.16, s
+        assert s["direction_max_deg"] <= 1.2, s
         assert s["false_alarm_cases"] == 0, s
 
 
@@ -158,11 +167,30 @@ def test_small_sweep_detects_every_contact_of_1N_or_more(tmp_path):
     from aerowrench.experiments.scenarios import find_scenario, load_scenario
     from aerowrench.experiments.sweep import run_sweep
 
+    """Six seeded runs (contacts 0.56-3.25 N in light turbulence): every contact detected at its first
+    sample, released within 0.22 s of its end, and the false alarms the detector does raise.
+
+    Measured (seeds 1000-1005): latency 0 s for all six contacts (the 0.56 N one included); release
+    times 0, 0, 0.22, 0, 0, 0 s; two false stretches of the fused contact flag away from any contact
+    (0.55 s in run 1001, 0.26 s in run 1003: 0.81 s in 51 s of contact-free flight), none latched.
+    Tolerances: latency <= 0.1 s (the requirement), release <= 0.4 s, at most 3 false stretches and
+    1.2 s flagged falsely in all.
+    """
     res = run_sweep("sweep_contact_turbulence", 6, tmp_path, workers=2)
     sc = load_scenario(find_scenario("sweep_contact_turbulence"))
+    mags = []
     for r in res.runs:
         mag = float(np.linalg.norm(sc.with_seed(r["seed"]).build_disturbances()[0].vector))
+        mags.append(mag)
         lat = r["latencies"]["contact"]
-        if mag >= 1.0:
-            assert lat and lat[0] <= 0.1, (r["seed"], mag, lat)
+        assert len(lat) == 1 and lat[0] <= 0.1, (r["seed"], mag, lat)
+        user = r["user"]["contact"]
+        assert len(user["release_s"]) == 1 and user["release_s"][0] <= 0.4, (r["seed"], user)
+        assert not user["latched"], (r["seed"], user)
+    assert sum(m >= 1.0 for m in mags) == 5 and min(mags) == pytest.approx(0.56, abs=0.01)
+    users = [r["user"]["contact"] for r in res.runs]
+    assert sum(u["false_stretches"] for u in users) <= 3
+    assert sum(u["false_flag_s"] for u in users) <= 1.2
+    d = res.summary["detectors"]["contact"]
+    assert d["contacts"] == 6 and d["detected_within_window"] == 6
     assert math.isfinite(res.summary["contact_free_hours"]) and res.summary["contact_free_hours"] > 0

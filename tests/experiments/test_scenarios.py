@@ -25,11 +25,54 @@ def _write(tmp_path, text):
     return p
 
 
+#: every shipped scenario: (trajectory, duration s, disturbance types, wind type, wind estimation,
+#: MuJoCo world, vehicle preset) -- stated here, independently of the files
+SHIPPED = {
+    "calm_push": ("hover", 20.0, ("force",), "constant", True, False, "seed"),
+    "dryden_hover": ("hover", 60.0, (), "dryden", True, False, "seed"),
+    "exp1_wind_hover": ("hover", 20.0, ("force", "torque"), None, False, False, "seed"),
+    "exp2_contact_hover": ("hover", 25.0, ("force", "force"), None, False, False, "seed"),
+    "exp3_physical_wind": ("hover", 25.0, ("force",), "gust", True, False, "seed"),
+    "exp3_wind_contact_hover": ("hover", 25.0, ("force", "force"), None, False, False, "seed"),
+    "exp4_helix_wind": ("helix", 25.0, ("force", "force", "force"), None, False, False, "seed"),
+    "exp5_payload_wind": ("hover", 20.0, ("force", "torque", "payload"), None, False, False, "heavy"),
+    "exp6_impulse_hover": ("hover", 15.0, ("force",), None, False, False, "seed"),
+    "gust_contact": ("hover", 20.0, ("force",), "gust", True, False, "seed"),
+    "lemniscate_nominal": ("lemniscate", 20.0, (), None, False, False, "large"),
+    "mismatch_contact_1n": ("hover", 30.0, ("force", "force", "force"), "dryden", True, False, "seed"),
+    "mujoco_cable_payload": ("hover", 15.0, (), None, False, True, "seed"),
+    "mujoco_pole_touch": ("waypoints", 16.0, (), None, False, True, "seed"),
+    "mujoco_rod_push": ("hover", 16.0, (), None, False, True, "seed"),
+    "mujoco_wall_contact": ("waypoints", 17.0, (), None, False, True, "seed"),
+    "mujoco_wall_wind": ("waypoints", 17.0, (), "constant", True, True, "seed"),
+    "steady_wind_random": ("hover", 10.0, (), "constant", True, False, "seed"),
+    "sweep_contact_turbulence": ("hover", 15.0, ("force",), "dryden", True, False, "seed"),
+    "sweep_quiet_turbulence": ("hover", 60.0, (), "dryden", True, False, "seed"),
+    "tether_small": ("hover", 12.0, ("force",), None, False, False, "small"),
+    "tether_wind": ("hover", 20.0, ("force",), "constant", True, False, "seed"),
+    "wind_push_5ms": ("hover", 20.0, ("force",), "constant", True, False, "seed"),
+    "wind_push_com": ("hover", 20.0, ("force",), "constant", True, False, "seed"),
+}
+
+
+def test_shipped_scenario_list():
+    assert [p.stem for p in list_scenarios()] == sorted(SHIPPED)
+
+
 @pytest.mark.parametrize("path", list_scenarios(), ids=lambda p: p.stem)
 def test_shipped_scenarios_load(path):
     sc = load_scenario(path)
     assert sc.name == path.stem
-    assert sc.build_disturbances() is not None
+    assert sc.description, "shown by 'aerowrench list'"
+    traj, duration, kinds, wind, wind_est, world, preset = SHIPPED[path.stem]
+    assert sc.trajectory.type == traj
+    assert sc.sim.duration == duration
+    assert tuple(d.type for d in sc.disturbance) == kinds
+    assert (sc.wind.type if sc.wind else None) == wind
+    assert (sc.wind_estimation is not None, sc.world is not None) == (wind_est, world)
+    assert sc.vehicle.preset == preset
+    assert len(sc.build_disturbances()) == len(kinds)
+    assert (sc.build_wind() is None) == (wind is None)
 
 
 def test_good_scenario_loads(tmp_path):

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import io
 import math
-import time
 
 import numpy as np
 import pytest
@@ -249,10 +248,17 @@ def test_missing_imu(sample_bytes, tmp_path):
         read_ulog(p)
 
 
-def test_read_time(sample_path):
-    t = time.perf_counter()
-    read_ulog(sample_path)
-    assert time.perf_counter() - t < 1.0  # about 0.06 s on the development machine
+def test_read_whole_sample(sample_path):
+    """The whole file is read onto the IMU clock (250 Hz), trimmed to the span every input covers.
+
+    Functional only: the reading time is measured by ``python benchmarks/bench_logs.py`` (row "read").
+    """
+    log, _ = read_ulog(sample_path)
+    assert len(log) == 7751
+    assert log.t[0] == pytest.approx(0.08, abs=1e-9) and log.t[-1] == pytest.approx(31.08, abs=1e-9)
+    np.testing.assert_allclose(np.diff(log.t), 0.004, atol=1e-6)
+    for name in ("acc_B", "gyro_B", "p_W", "q_WB", "omega"):
+        assert np.all(np.isfinite(getattr(log, name))), name
 
 
 def test_vehicle_from_px4_params(sample):

@@ -4,7 +4,7 @@ Frames and units as everywhere (SI, NED / FRD, quaternions (w, x, y, z)). The nu
 aerodynamics of :mod:`aerowrench.plant.dynamics` is checked against the colleague's numpy
 functions of :mod:`aerowrench.aero` (momentum theory, rotor and body drag), against
 closed forms (hover power, the SPEC's forward-flight induced velocities, a steady tilt
-in wind), and the default plant (``aero=None``) against itself before this change.
+in wind), and the default plant (``aero=None``) against the rigid body's closed forms.
 """
 
 from __future__ import annotations
@@ -115,11 +115,38 @@ def test_aero_params_presets_and_validation():
         RigidBodyPlant(SEED, 1e-3, aero={"rho": 1.2})
 
 
-def test_default_plant_unchanged_no_aero_columns_and_wind_needs_aero():
+def test_default_plant_is_the_rigid_body_closed_forms():
+    """The default plant (no aerodynamics) against closed forms, not against another plant.
+
+    1. Rotors held at 1.1× the hover speed from rest: thrust 1.21 m g up, so in NED
+       ``a_z = g (1 - 1.21)``, ``z(t) = z0 + a_z t²/2``, ``v_z = a_z t``, no lateral motion or rotation
+       (an aerodynamic plant would lose thrust to the climb's inflow). Measured error 4e-15 m
+       (fixed-step RK4 is exact on a quadratic); tolerance 1e-12, float round-off.
+    2. ``simulate`` on the default plant with perfect sensors, hovering at (0, 0, -1): the vehicle stays
+       there (measured 9e-16 m) and the estimated external force is exactly 0.
+    """
+    S, T = 10, 1.0
+    p = RigidBodyPlant(SEED, 1e-3)
+    x0, om0 = hover_state(SEED, (0.0, 0.0, -1.0))
+    p.reset(x0, 1.1 * om0)
+    for _ in range(int(round(T / (S * 1e-3)))):
+        p.step(1.1 * om0, np.zeros((S, 0, 3)), np.zeros((S, 0, 3)), np.zeros((0, 3)), np.zeros((S, 3)))
+    a_z = SEED.g * (1.0 - 1.1**2)
+    x = p.state
+    np.testing.assert_allclose(x[0:3], [0.0, 0.0, -1.0 + 0.5 * a_z * T**2], atol=1e-12)
+    np.testing.assert_allclose(x[3:6], [0.0, 0.0, a_z * T], atol=1e-12)
+    np.testing.assert_allclose(x[6:10], [1.0, 0.0, 0.0, 0.0], atol=1e-12)
+    np.testing.assert_allclose(x[10:13], 0.0, atol=1e-12)
+    np.testing.assert_allclose(p.rotor_speeds, 1.1 * om0, rtol=1e-12)
+    r = simulate(SEED, Hover((0.0, 0.0, -1.0)), [], SimConfig(duration=1.0, sensors=PERFECT, seed=3),
+                 noise_covariance=EYE6)
+    np.testing.assert_allclose(vec(r.log, "true_p_W"), np.tile([0.0, 0.0, -1.0], (len(r.log), 1)), atol=1e-12)
+    assert np.all(vec(r.log, "est_f_ext_W") == 0.0)
+
+
+def test_default_plant_no_aero_columns_and_wind_needs_aero():
     cfg = SimConfig(duration=1.0, sensors=REALISTIC, seed=3)
     a = simulate(SEED, Helix(), [], cfg, noise_covariance=EYE6)
-    b = simulate(SEED, Helix(), [], cfg, noise_covariance=EYE6, plant=RigidBodyPlant(SEED, 1e-3))
-    assert a.log.equals(b.log)
     for base in ("true_f_aero_W", "true_m_aero_B", "true_wind_W"):
         assert np.all(vec(a.log, base) == 0.0)
     assert not any(c.startswith(("true_power", "meas_power", "true_aero_power")) for c in a.log.columns)
