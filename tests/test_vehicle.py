@@ -159,10 +159,15 @@ def test_invalid_values_raise_naming_the_field(kw, field):
 
 
 def test_triangle_inequality_boundary():
-    # a flat plate, J_z = J_x + J_y, is a real body; just beyond it is not
+    # a flat plate, J_z = J_x + J_y, is a real body; beyond it by less than 2 % (rounded published
+    # figures: RotorPy's Crazyflie by 1 %) is accepted with a warning; by more, refused
     _custom(inertia=((0.01, 0, 0), (0, 0.02, 0), (0, 0, 0.03)))
-    with pytest.raises(ParameterError, match="triangle"):
+    with pytest.warns(UserWarning, match=r"triangle inequality by 0.33 %"):
         _custom(inertia=((0.01, 0, 0), (0, 0.02, 0), (0, 0, 0.0301)))
+    with pytest.warns(UserWarning, match="triangle"):
+        _custom(inertia=((0.01, 0, 0), (0, 0.02, 0), (0, 0, 0.0306)))  # 1.96 %
+    with pytest.raises(ParameterError, match="triangle inequality by 2.3 %"):
+        _custom(inertia=((0.01, 0, 0), (0, 0.02, 0), (0, 0, 0.0307)))
 
 
 def test_symmetric_non_diagonal_inertia_accepted():

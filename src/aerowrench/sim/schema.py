@@ -13,7 +13,11 @@ suffix ``_x``/``_y``/``_z`` (quaternions ``_w``/``_x``/``_y``/``_z``, rotors
 
 The ``meas_*`` columns plus ``t`` are also the input schema of
 ``aerowrench estimate`` for CSV / Parquet logs (SPEC §1 frames: world NED,
-body FRD, quaternion (w, x, y, z) mapping body to world).
+body FRD, quaternion (w, x, y, z) mapping body to world, or a declared ENU/FLU
+and w-last convention, see :mod:`aerowrench.io.tabular`). The accelerometer
+columns are optional there, and the rotor input is any of ``meas_omega_*``,
+``meas_motor_cmd_*``, ``meas_pwm_*`` or ``meas_thrust_sp`` (:data:`LOG_INPUTS`,
+never written by simulated runs).
 """
 
 from __future__ import annotations
@@ -58,6 +62,15 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
     ("meas_omega", "rotors", "rad/s", "measured rotor speeds"),
     ("meas_power", "rotors", "W", "measured electrical power per motor, ESC current × voltage "
      "(only where measured)"),
+    ("meas_motor_cmd", "rotors", "1", "real logs: normalised motor signal 0..1 (what the ESC is sent); "
+     "thrust through the vehicle file's [actuator] curve, PX4's f·x² + (1-f)·x with f = THR_MDL_FAC "
+     "(0 for PX4's actuator_motors, already relative thrust)"),
+    ("meas_pwm", "rotors", "µs", "real logs: PWM pulse width or raw motor command; x = (pwm - pwm_min)/"
+     "(pwm_max - pwm_min) through the identified thrust curve (at least quadratic)"),
+    ("meas_thrust_sp", (), "1", "real logs: collective thrust setpoint 0..1 (fraction of the largest "
+     "collective thrust, thrust-linear); every rotor gets the same thrust, so no torque information"),
+    ("meas_battery_v", (), "V", "real logs: battery voltage; with the [actuator] table's v_ref the command "
+     "is compensated as x·V/v_ref"),
     ("meas_p_W", XYZ, "m", "state-estimate position, world NED"),
     ("meas_v_W", XYZ, "m/s", "state-estimate velocity, world NED"),
     ("meas_q_WB", WXYZ, "1", "state-estimate attitude body->world"),
@@ -77,6 +90,10 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
      "model"),
     ("est_valid", (), "bool", "the estimate rests on fresh measurements: every channel the observer uses "
      "had a sample accepted by the validity layer within its gap (detectors are off while False)"),
+    ("est_saturated", (), "bool", "a rotor at a speed limit (within the observer's saturation margin): the "
+     "vehicle cannot follow its commands (detectors are off while True)"),
+    ("est_model_valid", (), "bool", "the rotor speeds and the estimated airspeed lie where the vehicle's "
+     "and the aerodynamic model hold (detectors are off while False)"),
     ("est_contact_point_B", XYZ, "m", "estimated contact point on the hull, body FRD (particle-filter "
      "mean; NaN while no contact is flagged; localisation runs only)"),
     ("est_contact_point_std_B", XYZ, "m", "standard deviation of the contact point estimate per body axis "
@@ -86,6 +103,10 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
 
 #: Columns written only where the quantity exists (a plant with a motor power model).
 OPTIONAL: frozenset[str] = frozenset({"true_power", "true_aero_power", "meas_power"})
+
+#: Actuator inputs of real logs (read by :mod:`aerowrench.io.tabular`, turned into equivalent rotor speeds
+#: by the vehicle file's actuator model); simulated runs never write them.
+LOG_INPUTS: frozenset[str] = frozenset({"meas_motor_cmd", "meas_pwm", "meas_thrust_sp", "meas_battery_v"})
 
 #: Columns written only by runs with online wind estimation and discrimination.
 WIND: frozenset[str] = frozenset({"est_wind_W", "est_f_aero_W", "est_m_aero_B", "est_f_contact_W",
@@ -115,6 +136,8 @@ def columns(n_rotors: int, prefixes: tuple[str, ...] | None = None, optional: bo
     out: list[str] = []
     for base, comps, _, _ in COLUMNS:
         if base in OPTIONAL and not optional:
+            continue
+        if base in LOG_INPUTS:
             continue
         if base in LOCALISATION and not localisation:
             continue
