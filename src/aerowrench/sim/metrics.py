@@ -19,11 +19,17 @@ import math
 import numpy as np
 import pandas as pd
 
-__all__ = ["compute_metrics", "edges", "recovery_time", "quiet_mask"]
+__all__ = ["compute_metrics", "edges", "recovery_time", "quiet_mask", "flag_figures",
+           "CONTACT_TOL_S", "LATCH_S"]
 
 TOL_RECOVERY_M = 0.05
 #: a contact not flagged within this time of its onset counts as missed (latency inf)
 LATENCY_WINDOW_S = 5.0
+#: a flag raised within this time (s) before a contact's onset or after its end is the contact's
+#: (:func:`flag_figures`); outside it a flag is a false alarm
+CONTACT_TOL_S = 0.5
+#: a run is latched when its flag stays up this long (s) at a stretch with no contact near
+LATCH_S = 2.0
 
 
 def _vec(df: pd.DataFrame, base: str) -> np.ndarray:
@@ -49,6 +55,63 @@ def quiet_mask(t: np.ndarray, positive: np.ndarray, K: float, start: float = -ma
         te = t[min(k, len(t) - 1)]
         quiet &= ~((t >= te) & (t < te + 5.0 / K))
     return quiet
+
+
+def flag_figures(t: np.ndarray, flag: np.ndarray, positive: np.ndarray, tol_s: float = CONTACT_TOL_S,
+                 latch_s: float = LATCH_S) -> dict:
+    """What a user suffers from a detector flag: false stretches, release times, latching.
+
+    Every sample counts, from the first (start-up included) and during contacts: a flag-up
+    stretch is *false* when no sample of it lies within ``tol_s`` of a ``positive`` stretch
+    (``[onset - tol_s, end + tol_s)``). A contact's *release time* is the time from its end (the
+    first sample without it) until the flag is down, for contacts the flag saw (up at any sample
+    of the contact; 0 when already down at the end, inf when it never drops before the log ends
+    or the next contact starts; contacts lasting to the end of the log are left out). A run is
+    *latched* when the flag stays up longer than ``latch_s`` at a stretch with no contact within
+    ``tol_s``: a phantom contact, or a real one the flag does not let go of.
+
+    Parameters
+    ----------
+    t : (N,) s, uniformly sampled
+    flag, positive : (N,) bool
+        The detector's flag; the truth it should flag (``true_contact`` with discrimination).
+    tol_s, latch_s : float, s
+
+    Returns
+    -------
+    dict
+        ``false_stretches`` (int), ``exposure_s`` (float: time farther than ``tol_s`` from every
+        contact, the denominator of a rate), ``false_flag_s`` (flag-up time there), ``release_s``
+        (list of float), ``longest_false_s`` (longest flag-up stretch there, s), ``latched`` (bool),
+        ``latched_at_end`` (bool: latched and still up at the last sample).
+    """
+    t = np.asarray(t, dtype=float)
+    flag = np.asarray(flag, dtype=bool)
+    pos = np.asarray(positive, dtype=bool)
+    n = len(t)
+    dt = float(t[1] - t[0]) if n > 1 else 0.0
+    pr, pf = edges(pos)
+    near = np.zeros(n, dtype=bool)
+    for a, b in zip(pr, pf, strict=True):
+        t_on, t_off = t[a], t[b - 1] + dt
+        near |= (t >= t_on - tol_s) & (t < t_off + tol_s)
+    fr, ff = edges(flag)
+    false = sum(1 for a, b in zip(fr, ff, strict=True) if not near[a:b].any())
+    far_up = flag & ~near
+    ur, uf = edges(far_up)
+    longest = float(max((b - a for a, b in zip(ur, uf, strict=True)), default=0) * dt)
+    latched = longest > latch_s
+    release = []
+    for i, (a, b) in enumerate(zip(pr, pf, strict=True)):
+        if b >= n or not flag[a:b].any():
+            continue
+        stop = pr[i + 1] if i + 1 < len(pr) else n
+        down = np.flatnonzero(~flag[b:stop])
+        release.append(float(down[0] * dt) if down.size else math.inf)
+    at_end = bool(latched and far_up[-1] and uf.size and (uf[-1] - ur[-1]) * dt > latch_s)
+    return {"false_stretches": int(false), "exposure_s": float((~near).sum() * dt),
+            "false_flag_s": float(far_up.sum() * dt), "release_s": release, "longest_false_s": longest,
+            "latched": bool(latched), "latched_at_end": at_end}
 
 
 def recovery_time(t: np.ndarray, err: np.ndarray, tol: float = TOL_RECOVERY_M) -> float:
@@ -180,6 +243,13 @@ def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
         m[f"{name}_false_alarms_per_min"] = float(fr.size / undist_min) if undist_min > 0 else math.nan
         m[f"{name}_detected_before_onset"] = bool(np.any(flag[t < first_onset]))
         m[f"{name}_recall"] = float(np.mean(flag[dist])) if dist.any() else math.nan
+        ff = flag_figures(t, flag, dist)
+        m[f"{name}_false_stretches"] = ff["false_stretches"]
+        m[f"{name}_false_stretches_per_hour"] = (ff["false_stretches"] / (ff["exposure_s"] / 3600.0)
+                                                 if ff["exposure_s"] > 0 else math.nan)
+        m[f"{name}_false_flag_s"] = ff["false_flag_s"]
+        m[f"{name}_release_times_s"] = ff["release_s"]
+        m[f"{name}_latched"] = ff["latched"]
     m["wall_time_s"] = float(info.get("wall_time_s", math.nan))
     m["wall_s_per_sim_s"] = m["wall_time_s"] / m["duration_s"]
     m["realtime_factor"] = m["duration_s"] / m["wall_time_s"] if m["wall_time_s"] > 0 else math.nan

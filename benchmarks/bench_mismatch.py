@@ -1,0 +1,168 @@
+"""Wind/contact discrimination when the plant is not the estimator's model (the mismatch table).
+
+Each case perturbs the plant with a ``[mismatch]`` section (rotor drag, body drag, inflow, mass,
+motor efficiency); the observer and the controller keep the nominal vehicle and the nominal
+aerodynamic model (``seed.aero.npz``). Per case, seeded runs of shipped scenarios:
+
+- ``steady_wind_random`` (steady wind of 0-10 m/s, random direction, 10 s): wind speed RMSE and
+  wind vector RMSE (a phantom vertical wind shows in the vector), pooled over the runs (the
+  metric's settling window excluded);
+- ``calm_push`` (a 2 N push for 5 s in calm air): the largest shift of the wind estimate during
+  the push (m/s) and the contact force RMSE (N, settled samples), mean over the runs;
+- ``sweep_quiet_turbulence`` (contact-free, light Dryden turbulence around 0-8 m/s, 60 s): false
+  contact stretches per hour (every sample counts, start-up included) and latched runs;
+- ``mismatch_contact_1n`` (three 1 N contacts of 2 s in turbulence around 0-12 m/s, 30 s): share
+  of contacts flagged within 0.1 s, release-time median/p90/p99 (contact end until the fused flag
+  drops; inf: not before the next contact or the end), false stretches per hour during the
+  contact sweep (flags farther than 0.5 s from every contact), latched runs.
+
+"Latched": the fused contact flag up for more than 2 s at a stretch with no contact within 0.5 s
+(:func:`aerowrench.sim.metrics.flag_figures`). The detector is the fused ``contact`` flag.
+
+Usage::
+
+    python benchmarks/bench_mismatch.py --quick            # ~2 min on 2 free cores
+    python benchmarks/bench_mismatch.py --json out.json    # full: 30 min of turbulence per case
+
+Prints a table; ``--json`` also writes every figure (with the per-case sweep summaries' user
+figures and run counts).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+
+import numpy as np
+
+from aerowrench.atomic import write_json
+from aerowrench.experiments.runner import fmt_num
+from aerowrench.experiments.scenarios import MismatchSpec, find_scenario, load_scenario
+from aerowrench.experiments.sweep import run_sweep
+
+#: the cases of the table: (label, [mismatch] fields)
+CASES: tuple[tuple[str, dict], ...] = (
+    ("nominal", {}),
+    ("rotor drag ×0.7", {"rotor_drag_scale": 0.7}),
+    ("rotor drag ×1.3", {"rotor_drag_scale": 1.3}),
+    ("body drag ×0.5", {"body_drag_scale": 0.5}),
+    ("body drag ×2", {"body_drag_scale": 2.0}),
+    ("inflow ×0.7", {"inflow_scale": 0.7}),
+    ("inflow ×1.3", {"inflow_scale": 1.3}),
+    ("mass +10 %", {"mass_scale": 1.1}),
+    ("motor efficiency ×0.9", {"motor_efficiency_scale": 0.9}),
+)
+
+#: runs per part: (steady, calm_push, quiet turbulence, 1 N contacts)
+RUNS = {"full": (20, 3, 30, 34), "quick": (4, 1, 3, 4)}
+PARTS = ("steady_wind_random", "calm_push", "sweep_quiet_turbulence", "mismatch_contact_1n")
+DETECTOR = "contact"
+WINDOW_S = 0.1
+
+
+def _part(args):
+    """One sweep of one case: (case index, part, summary, runs)."""
+    i, part, n, mm = args
+    sc = load_scenario(find_scenario(part)).model_copy(update={"mismatch": MismatchSpec(**mm)})
+    res = run_sweep(sc, n, None, workers=1, window=WINDOW_S)
+    return i, part, res.summary, res.runs
+
+
+def case_figures(parts: dict) -> dict:
+    """The table's figures of one case from its part sweeps (``parts[name] = (summary, runs)``)."""
+    steady, steady_runs = parts["steady_wind_random"]
+    _, push_runs = parts["calm_push"]
+    quiet, quiet_runs = parts["sweep_quiet_turbulence"]
+    cont, cont_runs = parts["mismatch_contact_1n"]
+    qd, cd = quiet["detectors"][DETECTOR], cont["detectors"][DETECTOR]
+    rel = cd["release_s"]
+    return {
+        "steady_wind_speed_rmse_m_s": steady["wind_speed_rmse_m_s"]["pooled"],
+        # the vector error too: a phantom vertical wind hardly changes the speed
+        "steady_wind_vector_rmse_m_s": float(np.sqrt(np.nanmean([r["metrics"]["wind_rmse_m_s"] ** 2
+                                                                 for r in steady_runs]))),
+        "calm_push_wind_shift_m_s": float(np.mean([r["metrics"]["wind_shift_during_contact_m_s"]
+                                                   for r in push_runs])),
+        "calm_push_contact_force_rmse_N": float(np.mean([r["metrics"]["contact_force_rmse_N"]
+                                                         for r in push_runs])),
+        "turbulence_hours": qd["flight_hours_outside_contact"],
+        "turbulence_false_stretches": qd["false_stretches_all"],
+        "turbulence_false_per_hour": qd["false_stretches_per_hour_all"],
+        "turbulence_false_flag_s": qd["false_flag_s"],
+        "turbulence_latched_runs": qd["latched_runs"],
+        "turbulence_runs": len(quiet_runs),
+        "contacts_1n": cd["contacts"],
+        "detected_1n_within_0.1s": cd["detection_rate"],
+        "release_median_s": rel["median"], "release_p90_s": rel["p90"], "release_p99_s": rel["p99"],
+        "release_never_dropped": rel["never_dropped"],
+        "contact_sweep_false_stretches": cd["false_stretches_all"],
+        "contact_sweep_false_per_hour": cd["false_stretches_per_hour_all"],
+        "contact_sweep_latched_runs": cd["latched_runs"],
+        "contact_sweep_runs": len(cont_runs),
+        "contact_sweep_wind_speed_rmse_m_s": cont["wind_speed_rmse_m_s"]["pooled"],
+    }
+
+
+def format_table(rows: list[tuple[str, dict]]) -> str:
+    head = ("case", "steady wind RMSE speed / vector (m/s)", "calm_push shift (m/s)", "contact F RMSE (N)",
+            "false/h turb. (n, h)", "1 N ≤ 0.1 s", "release med/p90/p99 (s)", "false/h contact sweep",
+            "latched (turb., contact)")
+    out = [" | ".join(head), " | ".join("---" for _ in head)]
+    for name, f in rows:
+        out.append(" | ".join((
+            name, f"{fmt_num(f['steady_wind_speed_rmse_m_s'])} / {fmt_num(f['steady_wind_vector_rmse_m_s'])}",
+            fmt_num(f["calm_push_wind_shift_m_s"]),
+            fmt_num(f["calm_push_contact_force_rmse_N"]),
+            f"{fmt_num(f['turbulence_false_per_hour'])} ({f['turbulence_false_stretches']}, "
+            f"{f['turbulence_hours']:.2f})",
+            f"{fmt_num(f['detected_1n_within_0.1s'])} (n = {f['contacts_1n']})",
+            f"{fmt_num(f['release_median_s'])} / {fmt_num(f['release_p90_s'])} / "
+            f"{fmt_num(f['release_p99_s'])}",
+            f"{fmt_num(f['contact_sweep_false_per_hour'])} ({f['contact_sweep_false_stretches']})",
+            f"{f['turbulence_latched_runs']}/{f['turbulence_runs']}, "
+            f"{f['contact_sweep_latched_runs']}/{f['contact_sweep_runs']}",
+        )))
+    return "\n".join(out)
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--quick", action="store_true", help="few runs per case (a smoke figure, wide intervals)")
+    ap.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
+    ap.add_argument("--cases", nargs="+", default=None, help="labels of the cases to run (default all)")
+    ap.add_argument("--json", default=None, help="also write every figure to this JSON file")
+    a = ap.parse_args(argv)
+    cases = [c for c in CASES if a.cases is None or c[0] in a.cases]
+    if not cases:
+        ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
+    counts = RUNS["quick" if a.quick else "full"]
+    jobs = [(i, part, n, mm) for i, (_, mm) in enumerate(cases)
+            for part, n in zip(PARTS, counts, strict=True)]
+    jobs.sort(key=lambda j: -j[2] * (60 if "quiet" in j[1] else 20))  # longest first
+    t0 = time.perf_counter()
+    got: dict[int, dict] = {i: {} for i in range(len(cases))}
+    with ProcessPoolExecutor(max_workers=a.workers or os.cpu_count() or 1) as ex:
+        for fu in as_completed([ex.submit(_part, j) for j in jobs]):
+            i, part, summ, runs = fu.result()
+            got[i][part] = (summ, runs)
+    wall = time.perf_counter() - t0
+    rows = [(name, case_figures(got[i])) for i, (name, _) in enumerate(cases)]
+    print(f"model mismatch ({'quick' if a.quick else 'full'}: runs per case steady/calm_push/turbulence/"
+          f"1 N contacts = {'/'.join(map(str, counts))}; estimator: nominal model, fused contact flag; "
+          f"{wall:.0f} s wall)")
+    print(format_table(rows))
+    if a.json:
+        write_json(a.json, {"mode": "quick" if a.quick else "full", "runs_per_case": dict(zip(PARTS, counts,
+                                                                                              strict=True)),
+                            "wall_s": wall, "cases": [{"case": n, "mismatch": mm, **f}
+                                                      for (n, f), (_, mm) in zip(rows, cases, strict=True)]})
+        print(f"wrote {a.json}")
+    if any(math.isnan(f["steady_wind_speed_rmse_m_s"]) for _, f in rows):
+        raise SystemExit("a case produced no wind estimate")
+
+
+if __name__ == "__main__":
+    main()

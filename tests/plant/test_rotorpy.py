@@ -1,0 +1,83 @@
+"""RotorPy as an independent plant: the same vehicle in both plants, and its logs read back right.
+
+RotorPy (``pip install aerowrench[rotorpy]``) has its own dynamics and conventions (ENU/FLU,
+scalar-last quaternions). These tests cross-check the two plants (rotor wrench, hover thrust) and
+the path RotorPy log -> declared-frame CSV/Parquet -> our reader -> our estimator.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+pytest.importorskip("rotorpy")
+
+from aerowrench.io.offline import make_observer, run_observer  # noqa: E402
+from aerowrench.io.tabular import read_table  # noqa: E402
+from aerowrench.observer import ObserverConfig  # noqa: E402
+from aerowrench.plant import rotorpy as rp  # noqa: E402
+from aerowrench.plant.dynamics import hover_state  # noqa: E402
+from aerowrench.vehicle import rotor_wrench  # noqa: E402
+
+T_FLU_FRD = np.diag([1.0, -1.0, -1.0])
+
+
+@pytest.mark.parametrize("name", ["hummingbird"])
+def test_rotor_wrench_agrees_with_rotorpy(name):
+    """Thrust and torques of unequal rotor speeds (no aerodynamics, no airspeed) in both plants,
+    RotorPy's turned from FLU to FRD: the geometry, spins and coefficients convert exactly."""
+    from rotorpy.vehicles.multirotor import Multirotor
+
+    params = rp.rotorpy_params(name)
+    veh = rp.vehicle_from_rotorpy(params, name)
+    om = np.array([0.80, 0.95, 1.05, 1.15]) * params["rotor_speed_max"] * 0.6
+    F_flu, M_flu = Multirotor(params, aero=False).compute_body_wrench(np.zeros(3), om, np.zeros(3))
+    f_B, m_B = rotor_wrench(om, veh)
+    np.testing.assert_allclose(f_B, T_FLU_FRD @ F_flu, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(m_B, T_FLU_FRD @ M_flu, rtol=1e-9, atol=1e-12 * np.abs(M_flu).max())
+
+
+def test_hover_thrust_is_weight_in_both_plants():
+    """RotorPy's SE(3) controller holds hover at Σ k_η ϖ² = m·g; our hover trim of the converted
+    vehicle has the same rotor speeds."""
+    veh = rp.vehicle_from_rotorpy("hummingbird")
+    df = rp.fly("hummingbird", 1.0, noise=False)
+    om = df[[f"meas_omega_{i}" for i in range(4)]].to_numpy()[-20:].mean(axis=0)
+    assert veh.k_f * np.sum(om**2) == pytest.approx(veh.mass * veh.g, rel=1e-4)
+    _, om_ours = hover_state(veh)
+    np.testing.assert_allclose(om, om_ours, rtol=1e-4)
+    np.testing.assert_allclose(df[["meas_acc_B_x", "meas_acc_B_y", "meas_acc_B_z"]].to_numpy()[-1],
+                               [0.0, 0.0, 9.81], atol=1e-6)  # FLU: specific force up
+
+
+def test_rotorpy_log_read_back_gives_the_push(tmp_path):
+    """A 1.5 N push to the north in RotorPy (ENU inside), written with its declared frame, read by
+    our reader (converted to NED/FRD) and estimated with our momentum observer: the estimate is
+    RotorPy's external force (push + its drag on the drift the push causes) converted to NED within
+    0.04 N (measured 0.029 N: the estimator's 0.2 s lag on a force that still changes), and the push
+    within 0.1 N (measured 1.433 N for 1.5 N)."""
+    df = rp.fly("hummingbird", 2.5, pushes=[rp.Push(1.0, 2.5, (1.5, 0.0, 0.0))], seed=3)
+    np.testing.assert_allclose(df.loc[df.t > 1.0, "true_f_contact_W_y"].to_numpy(), 1.5)  # ENU: north is y
+    veh = rp.vehicle_from_rotorpy("hummingbird")
+    logs = {}
+    for suffix in ("csv", "parquet"):
+        p = rp.write_log(df, tmp_path / f"push.{suffix}")
+        logs[suffix] = read_table(p)
+        assert logs[suffix].meta["declared_frame"].startswith("enu-flu")
+    assert open(tmp_path / "push.csv", encoding="utf-8").readline().startswith("# aerowrench: frame=enu-flu")
+    np.testing.assert_array_equal(logs["csv"].q_WB, logs["parquet"].q_WB)
+    log = logs["csv"]
+    # yaw 0 in RotorPy faces east: heading 90° in NED
+    np.testing.assert_allclose(log.q_WB[0], [math.sqrt(0.5), 0.0, 0.0, math.sqrt(0.5)], atol=1e-3)
+    obs = make_observer(log, veh, ObserverConfig(estimator="momentum", k_f=5.0, k_m=6.0))
+    est = run_observer(log, obs)
+    cols = ["est_f_ext_W_x", "est_f_ext_W_y", "est_f_ext_W_z"]
+    f = est.loc[log.t >= 1.8, cols].to_numpy().mean(axis=0)
+    f_true = rp.enu_to_ned(df.loc[df.t >= 1.8, ["true_f_ext_W_x", "true_f_ext_W_y", "true_f_ext_W_z"]]
+                           .to_numpy()).mean(axis=0)
+    print("push estimate (N, NED):", f, "RotorPy's external force:", f_true)
+    np.testing.assert_allclose(f, f_true, atol=0.04)
+    np.testing.assert_allclose(f, [1.5, 0.0, 0.0], atol=0.1)
+    before = est.loc[(log.t > 0.3) & (log.t < 1.0), cols].to_numpy().mean(axis=0)
+    print("before the push (N):", before)
+    np.testing.assert_allclose(before, 0.0, atol=0.03)
