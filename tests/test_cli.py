@@ -74,3 +74,16 @@ def test_physics_log_has_every_physics_step(tmp_path):
     # the half-sine push of 3 N peaks at t = 5.05 s
     k = int((phys.t - 5.05).abs().idxmin())
     assert abs(phys.true_f_ext_W_y[k] - 3.0) < 1e-9
+
+
+def test_help_imports_nothing_heavy():
+    """Building the parser (``aerowrench --help``) loads none of the heavy libraries: start-up stays at
+    the interpreter's own cost (0.2 s measured, against 3 s when the parser imported the estimators)."""
+    import subprocess
+    import sys
+
+    code = ("import sys\nfrom aerowrench.cli import main\ntry:\n    main(['--help'])\nexcept SystemExit:\n"
+            "    pass\nheavy = {'pandas', 'numba', 'scipy', 'matplotlib', 'pyarrow', 'pyulog', 'pymavlink',"
+            " 'pydantic'}\nprint(sorted(heavy & {m.split('.')[0] for m in sys.modules}))")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert r.stdout.strip().splitlines()[-1] == "[]"

@@ -13,14 +13,8 @@ command line :mod:`~aerowrench.cli`. Importing the package imports none of them.
 
 from __future__ import annotations
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("aerowrench")
-except PackageNotFoundError:  # pragma: no cover - running from a source tree that is not installed
-    __version__ = "0+unknown"
-
-del PackageNotFoundError, version
+#: The package version (pyproject.toml reads it from here; importlib.metadata would cost ~0.1 s at start-up).
+__version__ = "0.1.0"
 
 #: The public API: name -> module that defines it (imported on first use, so ``import aerowrench``
 #: stays cheap and the command line starts fast).

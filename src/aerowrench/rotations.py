@@ -10,8 +10,12 @@ quaternion array has shape ``(..., 4)``, a vector ``(..., 3)``, a matrix
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:  # scipy is imported where it is used: importing this module stays light
+    from scipy.spatial.transform import Rotation
 
 __all__ = [
     "cross",
@@ -134,6 +138,8 @@ def rotmat_to_quat(R: np.ndarray) -> np.ndarray:
     """Unit quaternion (w, x, y, z), ``w >= 0``, of rotation matrices, shape (..., 3, 3) -> (..., 4)."""
     R = np.asarray(R, dtype=float)
     shape = R.shape[:-2]
+    from scipy.spatial.transform import Rotation
+
     q = from_scipy(Rotation.from_matrix(R.reshape(-1, 3, 3)).as_quat())
     return quat_normalize(q).reshape(*shape, 4)
 
@@ -187,6 +193,8 @@ def quat_exp(phi: np.ndarray) -> np.ndarray:
 
 def to_scipy(q: np.ndarray) -> Rotation:
     """scipy ``Rotation`` of (w, x, y, z) quaternions (scipy itself is scalar-last)."""
+    from scipy.spatial.transform import Rotation
+
     q = np.asarray(q, dtype=float)
     return Rotation.from_quat(np.concatenate([q[..., 1:], q[..., :1]], axis=-1))
 

@@ -599,9 +599,9 @@ def test_cli_live_with_vehicle_and_observer_files(sample_path, tmp_path, live_ru
 def test_cli_errors(tmp_path):
     ap = _parser()
     port = _free_udp_port()
-    a = ap.parse_args(["live", "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "-1", "--no-view"])
-    with pytest.raises(ParameterError):
-        a.func(a)
+    with pytest.raises(SystemExit) as e:  # refused by the argument's own type, before anything starts
+        ap.parse_args(["live", "--mavlink", f"udpin:127.0.0.1:{port}", "--duration", "-1", "--no-view"])
+    assert e.value.code == 2
     a = ap.parse_args(["live", "--mavlink", f"udpin:127.0.0.1:{port}", "--vehicle", "nosuch", "--no-view"])
     with pytest.raises(ParameterError):
         a.func(a)
@@ -622,10 +622,10 @@ def test_cli_errors(tmp_path):
     a = ap.parse_args(["replay", str(tmp_path / "missing.ulg"), "--mavlink", f"udpout:127.0.0.1:{port}"])
     with pytest.raises(LogError):
         a.func(a)
-    a = ap.parse_args(["replay", str(tmp_path / "missing.ulg"), "--mavlink", f"udpout:127.0.0.1:{port}",
+    with pytest.raises(SystemExit) as e:
+        ap.parse_args(["replay", str(tmp_path / "missing.ulg"), "--mavlink", f"udpout:127.0.0.1:{port}",
                        "--speed", "-2"])
-    with pytest.raises(ParameterError):
-        a.func(a)
+    assert e.value.code == 2
 
 
 def test_add_commands_with_the_cli_observer_options():

@@ -24,19 +24,18 @@ from pathlib import Path
 
 from .._lazy import lazy_names
 from ..errors import LogError
-from .identify import (
-    IdentificationResult,
-    find_hover_segments,
-    identify,
-    read_vehicle_file,
-    write_vehicle_file,
-)
-from .tabular import MeasurementLog, log_from_frame, log_to_frame, read_table, write_table
-from .ulog import MASS_NORMALISED_TAG, read_ulog, vehicle_from_px4_params
 
 #: names of :mod:`aerowrench.io.offline`, loaded lazily by :func:`__getattr__`
 _OFFLINE_NAMES = ("OfflineResult", "estimate_log", "run_observer", "make_observer", "sensor_noise_from_log",
                   "identify_log", "resolve_vehicle", "LOG_DEFAULTS")
+#: every public name -> its submodule; loaded on first use (pandas, pyulog and the estimators are
+#: imported only by what needs them)
+_LAZY = {**dict.fromkeys(_OFFLINE_NAMES, "offline"),
+         **dict.fromkeys(("IdentificationResult", "find_hover_segments", "identify", "read_vehicle_file",
+                          "write_vehicle_file"), "identify"),
+         **dict.fromkeys(("MeasurementLog", "log_from_frame", "log_to_frame", "read_table", "write_table"),
+                         "tabular"),
+         **dict.fromkeys(("MASS_NORMALISED_TAG", "read_ulog", "vehicle_from_px4_params"), "ulog")}
 
 __all__ = [
     "MeasurementLog",
@@ -71,6 +70,9 @@ def read_log(path, vehicle=None, **kwargs) -> tuple[MeasurementLog, dict]:
     LogError
         Unknown extension, or whatever the reader raises.
     """
+    from .tabular import read_table
+    from .ulog import read_ulog
+
     p = Path(path)
     suf = p.suffix.lower()
     if suf == ".ulg":
@@ -84,4 +86,4 @@ def read_log(path, vehicle=None, **kwargs) -> tuple[MeasurementLog, dict]:
     raise LogError(f"{p}: unknown log format {suf!r} (expected .ulg, .csv or .parquet)")
 
 
-__getattr__, __dir__ = lazy_names(__name__, dict.fromkeys(_OFFLINE_NAMES, "offline"))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY)

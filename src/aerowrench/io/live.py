@@ -56,7 +56,6 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import LogError, ParameterError
-from .mavlink import MeasurementAssembler, connect, enlarge_receive_buffer
 
 __all__ = ["run_live", "LiveSummary", "add_commands", "cmd_live", "cmd_replay", "PUBLISHED",
            "live_observer_config", "resolved_config", "observer_toml"]
@@ -90,18 +89,14 @@ def live_observer_config():
 
 
 def _resolve_vehicle(spec):
-    try:
-        from .offline import resolve_vehicle
-    except ImportError:  # pragma: no cover - before the module moved
-        from ..offline import resolve_vehicle
+    from .offline import resolve_vehicle
+
     return resolve_vehicle(spec, {})
 
 
 def _sensor_noise(log):
-    try:
-        from .offline import sensor_noise_from_log
-    except ImportError:  # pragma: no cover - before the module moved
-        from ..offline import sensor_noise_from_log
+    from .offline import sensor_noise_from_log
+
     return sensor_noise_from_log(log)
 
 
@@ -331,7 +326,7 @@ class _Publisher:
 # the view
 
 
-def _view_table(s: LiveSummary, est, asm: MeasurementAssembler, rate: float, lat: list):
+def _view_table(s: LiveSummary, est, asm, rate: float, lat: list):
     from rich.table import Table
 
     def v3(a):
@@ -361,7 +356,7 @@ def _view_table(s: LiveSummary, est, asm: MeasurementAssembler, rate: float, lat
 # the loop
 
 
-def _update_counts(summary: LiveSummary, asm: MeasurementAssembler) -> None:
+def _update_counts(summary: LiveSummary, asm) -> None:
     c = asm.counters
     summary.samples = c["samples"]
     summary.waiting = c["waiting"]
@@ -437,6 +432,8 @@ def run_live(url: str, vehicle=None, config=None, *, duration: float | None = No
         raise ParameterError("idle_timeout", f"must be > 0 s, got {idle_timeout!r}")
     if not noise_warmup_s > 0:
         raise ParameterError("noise_warmup_s", f"must be > 0 s, got {noise_warmup_s!r}")
+    from .mavlink import MeasurementAssembler, connect, enlarge_receive_buffer  # pymavlink: only when used
+
     if connection is not None:
         enlarge_receive_buffer(connection)  # data may be arriving while the observer is built
     if vehicle is not None and not hasattr(vehicle, "n_rotors"):
