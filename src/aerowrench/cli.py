@@ -79,8 +79,8 @@ def _progress():
 
 
 def cmd_list(args) -> int:
+    from ._choices import ESTIMATORS
     from ._term import console, print_scenarios
-    from .estimation.wrench import ESTIMATORS
     from .experiments.scenarios import list_scenarios, load_scenario
     from .vehicle import PRESETS
 
@@ -267,7 +267,7 @@ def _observer_from_args(args):
 
 def add_observer_options(p) -> None:
     """The observer settings of ``estimate`` and ``live``."""
-    from .estimation.wrench import ESTIMATORS
+    from ._choices import ESTIMATORS, WIND_METHODS
 
     g = p.add_argument_group("observer", "estimator, detectors, wind and localisation (override --observer)")
     g.add_argument("--observer", default=None, metavar="FILE",
@@ -288,7 +288,7 @@ def add_observer_options(p) -> None:
     g.add_argument("--aero-model", default=None, metavar="FILE",
                    help="aerodynamic model (.aero.npz from fit-aero, or a preset's shipped one): wind "
                         "estimation and the aerodynamic/contact split")
-    g.add_argument("--wind-method", choices=("power", "force", "mlp", "fusion"), default=None)
+    g.add_argument("--wind-method", choices=WIND_METHODS, default=None)
     g.add_argument("--hull", default=None, metavar="HULL",
                    help="localise contacts on a hull: vehicle, vehicle+guards or a JSON file of points")
 
@@ -336,7 +336,7 @@ def cmd_identify(args) -> int:
 
 def add_convention_options(p) -> None:
     """``--frame`` / ``--quat-order`` of ``estimate`` and ``identify`` (CSV/Parquet logs)."""
-    from .io.tabular import FRAMES, QUAT_ORDERS
+    from ._choices import FRAMES, QUAT_ORDERS
 
     p.add_argument("--frame", choices=FRAMES, default=None,
                    help="the log's world/body frames when the file does not declare them (default ned-frd)")
@@ -432,7 +432,7 @@ def _add_aero_commands(sub) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from .estimation.wrench import ESTIMATORS
+    from ._choices import ESTIMATORS
 
     ap = _Parser(
         prog="aerowrench",

@@ -6,6 +6,7 @@ the path RotorPy log -> declared-frame CSV/Parquet -> our reader -> our estimato
 """
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -22,14 +23,17 @@ from aerowrench.vehicle import rotor_wrench  # noqa: E402
 T_FLU_FRD = np.diag([1.0, -1.0, -1.0])
 
 
-@pytest.mark.parametrize("name", ["hummingbird"])
+@pytest.mark.parametrize("name", ["hummingbird", "crazyflie"])
 def test_rotor_wrench_agrees_with_rotorpy(name):
     """Thrust and torques of unequal rotor speeds (no aerodynamics, no airspeed) in both plants,
-    RotorPy's turned from FLU to FRD: the geometry, spins and coefficients convert exactly."""
+    RotorPy's turned from FLU to FRD: the geometry, spins and coefficients convert exactly. (RotorPy's
+    Crazyflie inertia breaks the triangle inequality by about 1 %: accepted with a warning.)"""
     from rotorpy.vehicles.multirotor import Multirotor
 
     params = rp.rotorpy_params(name)
-    veh = rp.vehicle_from_rotorpy(params, name)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        veh = rp.vehicle_from_rotorpy(params, name)
     om = np.array([0.80, 0.95, 1.05, 1.15]) * params["rotor_speed_max"] * 0.6
     F_flu, M_flu = Multirotor(params, aero=False).compute_body_wrench(np.zeros(3), om, np.zeros(3))
     f_B, m_B = rotor_wrench(om, veh)

@@ -21,9 +21,13 @@ body to world, thrust along -z_B.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from .._lazy import lazy_names
 from ..errors import LogError
+
+if TYPE_CHECKING:
+    from .tabular import MeasurementLog
 
 #: names of :mod:`aerowrench.io.offline`, loaded lazily by :func:`__getattr__`
 _OFFLINE_NAMES = ("OfflineResult", "estimate_log", "run_observer", "make_observer", "sensor_noise_from_log",
