@@ -10,12 +10,15 @@ i.e. about +z_B in FRD).
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import numbers
 from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
 
+from ._files import read_toml_file
 from .errors import ParameterError
 
 __all__ = [
@@ -31,16 +34,28 @@ __all__ = [
     "PRESETS",
     "get_preset",
     "replace",
+    "read_vehicle_toml",
 ]
 
 G = 9.81
+#: Most rotors a vehicle may have (larger counts are refused as implausible).
+MAX_ROTORS = 64
+#: Longest vehicle name (characters).
+MAX_NAME_CHARS = 200
 
 
 def _finite(name: str, value: float) -> float:
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise ParameterError(name, f"must be a number (SI units), got {value!r:.80}")
     value = float(value)
     if not math.isfinite(value):
         raise ParameterError(name, f"must be finite, got {value!r}")
     return value
+
+
+#: Inertias that break the triangle inequality of the principal moments by less than this
+#: fraction get a warning, not a refusal (RotorPy's Crazyflie does, by 1 %: rounded figures).
+TRIANGLE_TOLERANCE = 0.02
 
 
 @dataclass(frozen=True)
@@ -95,6 +110,12 @@ class VehicleParams:
 
     def __post_init__(self) -> None:
         c = "VehicleParams"
+        if not isinstance(self.name, str):
+            raise ParameterError(f"{c}.name", f"must be a string, got {self.name!r:.80}")
+        if len(self.name) > MAX_NAME_CHARS:
+            raise ParameterError(f"{c}.name", f"longer than {MAX_NAME_CHARS} characters ({len(self.name)})")
+        if not isinstance(self.source, str):
+            raise ParameterError(f"{c}.source", f"must be a string, got {self.source!r:.80}")
         for f in ("mass", "k_f", "k_m", "rotor_radius", "omega_max", "g"):
             v = _finite(f"{c}.{f}", getattr(self, f))
             if v <= 0:
@@ -108,7 +129,7 @@ class VehicleParams:
                 f"{c}.omega_min",
                 f"must be below omega_max ({self.omega_max}), got {self.omega_min}",
             )
-        J = np.asarray(self.inertia, dtype=float)
+        J = _matrix(f"{c}.inertia", self.inertia)
         if J.shape != (3, 3) or not np.all(np.isfinite(J)):
             raise ParameterError(f"{c}.inertia", f"must be a finite 3x3 matrix, got shape {J.shape}")
         if not np.allclose(J, J.T, rtol=1e-9, atol=1e-12):
@@ -118,23 +139,36 @@ class VehicleParams:
             raise ParameterError(
                 f"{c}.inertia", f"must be positive definite, eigenvalues {eig.tolist()}"
             )
-        if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
+        if eig[0] + eig[1] < eig[2] * (1 - TRIANGLE_TOLERANCE):
             raise ParameterError(
                 f"{c}.inertia",
-                f"principal moments {eig.tolist()} violate the triangle inequality "
-                "(no rigid body has them)",
+                f"principal moments {eig.tolist()} violate the triangle inequality by "
+                f"{100 * (1 - (eig[0] + eig[1]) / eig[2]):.2g} % (no rigid body has them; "
+                f"up to {100 * TRIANGLE_TOLERANCE:g} % is accepted with a warning, as published "
+                "vehicles' rounded figures do)",
             )
-        P = np.asarray(self.rotor_positions, dtype=float)
-        if P.ndim != 2 or P.shape[1] != 3 or P.shape[0] < 4 or not np.all(np.isfinite(P)):
+        if eig[0] + eig[1] < eig[2] * (1 - 1e-9):
+            import warnings
+
+            warnings.warn(
+                f"{c}.inertia: principal moments {eig.tolist()} violate the triangle inequality by "
+                f"{100 * (1 - (eig[0] + eig[1]) / eig[2]):.2g} % (below {100 * TRIANGLE_TOLERANCE:g} %: "
+                "accepted, e.g. rounded published figures)", UserWarning, stacklevel=3)
+        P = _matrix(f"{c}.rotor_positions", self.rotor_positions)
+        if P.ndim != 2 or P.shape[1] != 3 or not 4 <= P.shape[0] <= MAX_ROTORS or not np.all(np.isfinite(P)):
             raise ParameterError(
-                f"{c}.rotor_positions", f"must be n >= 4 finite (x, y, z) rows, got {P.shape}"
+                f"{c}.rotor_positions",
+                f"must be 4 to {MAX_ROTORS} finite (x, y, z) rows, got shape {P.shape}",
             )
+        if not isinstance(self.rotor_spin, tuple | list):
+            raise ParameterError(f"{c}.rotor_spin", f"must be a list of +1/-1, got {self.rotor_spin!r:.80}")
         if len(self.rotor_spin) != P.shape[0]:
             raise ParameterError(
                 f"{c}.rotor_spin",
                 f"needs one entry per rotor ({P.shape[0]}), got {len(self.rotor_spin)}",
             )
-        if any(s not in (1, -1) for s in self.rotor_spin):
+        if any(isinstance(s, bool) or not isinstance(s, numbers.Real) or s not in (1, -1)
+               for s in self.rotor_spin):
             raise ParameterError(f"{c}.rotor_spin", f"entries must be +1 or -1, got {self.rotor_spin}")
         if np.linalg.matrix_rank(self.allocation_matrix) < 4:
             raise ParameterError(
@@ -234,27 +268,63 @@ class VehicleParams:
 
     @classmethod
     def from_dict(cls, d: dict) -> VehicleParams:
-        """Inverse of :meth:`to_dict`; unknown keys are an error naming them."""
+        """Inverse of :meth:`to_dict`; unknown keys, missing keys and values of the wrong type
+        are a :class:`ParameterError` naming the field."""
+        if not isinstance(d, dict):
+            raise ParameterError("VehicleParams", f"must be a table of fields, got {type(d).__name__}")
         known = {f for f in cls.__dataclass_fields__}
         unknown = set(d) - known
         if unknown:
-            raise ParameterError("VehicleParams", f"unknown field(s) {sorted(unknown)}")
+            raise ParameterError("VehicleParams", f"unknown field(s) {sorted(map(str, unknown))[:10]}")
+        required = [f.name for f in cls.__dataclass_fields__.values()
+                    if f.default is f.default_factory is dataclasses.MISSING]
+        missing = [f for f in required if f not in d]
+        if missing:
+            raise ParameterError(f"VehicleParams.{missing[0]}", "is required")
         d = dict(d)
-        try:
-            d["inertia"] = tuple(tuple(float(x) for x in row) for row in d["inertia"])
-            d["rotor_positions"] = tuple(tuple(float(x) for x in r) for r in d["rotor_positions"])
-            spins = list(d["rotor_spin"])
-            if any(isinstance(s, bool) or s not in (1, -1) for s in spins):
-                raise ParameterError("VehicleParams.rotor_spin", f"entries must be +1 or -1, got {spins}")
-            d["rotor_spin"] = tuple(int(s) for s in spins)
-        except KeyError as e:
-            raise ParameterError(f"VehicleParams.{e.args[0]}", "is required") from None
-        except (TypeError, ValueError) as e:
-            raise ParameterError("VehicleParams", f"malformed array field: {e}") from None
-        try:
-            return cls(**d)
-        except TypeError as e:
-            raise ParameterError("VehicleParams", str(e)) from None
+        for key, n_cols in (("inertia", 3), ("rotor_positions", 3)):
+            rows = d[key]
+            if not isinstance(rows, list | tuple) or not all(
+                    isinstance(r, list | tuple) and len(r) == n_cols for r in rows):
+                raise ParameterError(f"VehicleParams.{key}", f"must be a list of [x, y, z] rows of numbers, "
+                                     f"got {rows!r:.80}")
+            for r in rows:
+                for x in r:
+                    _finite(f"VehicleParams.{key}", x)
+            d[key] = tuple(tuple(float(x) for x in r) for r in rows)
+        spins = d["rotor_spin"]
+        if not isinstance(spins, list | tuple) or any(
+                isinstance(s, bool) or not isinstance(s, numbers.Real) or s not in (1, -1) for s in spins):
+            raise ParameterError("VehicleParams.rotor_spin", f"entries must be +1 or -1, got {spins!r:.80}")
+        d["rotor_spin"] = tuple(int(s) for s in spins)
+        return cls(**d)
+
+
+def _matrix(name: str, rows) -> np.ndarray:
+    """``rows`` as a float array; ragged rows or non-numbers are a ParameterError naming ``name``."""
+    if isinstance(rows, str | bytes) or not isinstance(rows, list | tuple | np.ndarray):
+        raise ParameterError(name, f"must be a list of rows of numbers, got {rows!r:.80}")
+    try:
+        a = np.asarray(rows, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(name, f"must be a list of equal-length rows of numbers, "
+                             f"got {rows!r:.80}") from None
+    return a
+
+
+def read_vehicle_toml(path) -> dict:
+    """The parsed content of the vehicle TOML file ``path`` (size, encoding and syntax checked).
+
+    Raises
+    ------
+    ParameterError
+        Named after the file: unreadable, over 1 MB, not UTF-8, invalid TOML or nested too deeply.
+    """
+    def error(msg: str) -> ParameterError:
+        reason = msg.removeprefix(f"{path}: ").replace("not valid TOML", "invalid TOML")
+        return ParameterError(str(path), reason)
+
+    return read_toml_file(path, "a vehicle file", error)
 
 
 def diag3(a: float, b: float, c: float) -> tuple[tuple[float, float, float], ...]:
@@ -464,6 +534,8 @@ def get_preset(name: str) -> VehicleParams:
     try:
         return PRESETS[name]
     except KeyError:
+        from .errors import did_you_mean
+
         raise ParameterError(
-            "vehicle", f"unknown preset {name!r}; known: {', '.join(PRESETS)}"
+            "vehicle", f"unknown preset {name!r}{did_you_mean(name, PRESETS)} (known: {', '.join(PRESETS)})"
         ) from None

@@ -12,13 +12,13 @@ varies every random element of a run reproducibly.
 from __future__ import annotations
 
 import math
-import tomllib
 from pathlib import Path
 from typing import Annotated, Literal
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from .._files import read_toml_file
 from ..control import trajectories as traj
 from ..control.tracking import ControllerGains
 from ..errors import ParameterError, ScenarioError
@@ -29,9 +29,15 @@ from ..sensors import SENSOR_PRESETS
 from ..sim.harness import SimConfig
 from ..vehicle import PRESETS, VehicleParams, get_preset, replace
 
-__all__ = ["Scenario", "load_scenario", "scenario_dir", "models_dir", "list_scenarios", "find_scenario"]
+__all__ = ["Scenario", "MismatchSpec", "load_scenario", "scenario_dir", "models_dir", "list_scenarios",
+           "find_scenario"]
 
 Vec3 = tuple[float, float, float]
+
+#: Longest scenario name (characters): it names run folders and figure titles.
+MAX_NAME_CHARS = 200
+#: Most physics steps of one run (``duration / dt_physics``).
+MAX_STEPS = 100_000_000
 
 
 def _find_bad(value, bools_ok: bool) -> str | None:
@@ -96,6 +102,14 @@ class SimSpec(_M):
     k_m: float = Field(6.0, gt=0, description="1/s")
     initial_position: Vec3 | None = None
     false_alarm_rate: float = Field(1.0 / 3600.0, gt=0, description="1/s")
+
+    @model_validator(mode="after")
+    def _step_count(self):
+        steps = self.duration / self.dt_physics
+        if steps > MAX_STEPS:
+            raise ValueError(f"duration / dt_physics = {steps:.3g} physics steps; at most {MAX_STEPS:.0e} "
+                             "(shorten the run or raise dt_physics)")
+        return self
 
     @field_validator("estimator")
     @classmethod
@@ -320,10 +334,62 @@ class WorldSpec(_M):
     note: str = ""
 
 
+Scale = float | tuple[float, float]
+
+
+class MismatchSpec(_M):
+    """The plant against the estimator's model (``[mismatch]``).
+
+    The plant flies the perturbed vehicle and aerodynamics; the observer and the controller keep
+    the nominal ones (the ``[vehicle]`` and the aerodynamic model of ``[wind_estimation]``). A
+    value ``[lo, hi]`` is drawn uniformly per run from ``seed`` combined with ``[sim].seed``, so a
+    sweep samples it run by run.
+    """
+
+    rotor_drag_scale: Scale = Field(1.0, description="dimensionless: the plant's rotor drag "
+                                    "coefficients (AeroParams.rotor_drag) times this")
+    body_drag_scale: Scale = Field(1.0, description="dimensionless: the plant's body drag area C_D·A "
+                                   "(AeroParams.cd_area) times this")
+    inflow_scale: Scale = Field(1.0, description="dimensionless: the plant's inflow thrust gain "
+                                "k_inflow times this")
+    mass_scale: Scale = Field(1.0, description="dimensionless: the plant's mass times this (inertia "
+                              "unchanged)")
+    mass_offset: Scale = Field(0.0, description="kg added to the plant's mass after the scale")
+    motor_efficiency_scale: Scale = Field(1.0, description="dimensionless: the plant's motor + ESC "
+                                          "efficiency eta_motor times this (more electrical power for "
+                                          "the same shaft power below 1)")
+    com_offset: Vec3 = Field((0.0, 0.0, 0.0), description="m, body FRD: the plant's centre of mass "
+                             "relative to the model's (the rotor hubs move by minus this; inertia "
+                             "unchanged)")
+    seed: int = 0
+    note: str = ""
+
+    @field_validator("rotor_drag_scale", "body_drag_scale", "inflow_scale", "mass_scale",
+                     "motor_efficiency_scale")
+    @classmethod
+    def _scale(cls, v):
+        lo, hi = v if isinstance(v, tuple) else (v, v)
+        if not (0 <= lo <= hi):
+            raise ValueError(f"must be >= 0 (a range [lo, hi] with 0 <= lo <= hi), got {v}")
+        return v
+
+    @field_validator("mass_offset")
+    @classmethod
+    def _offset(cls, v):
+        if isinstance(v, tuple) and not v[0] <= v[1]:
+            raise ValueError(f"a range [lo, hi] needs lo <= hi, got {list(v)}")
+        return v
+
+    def touches_aero(self) -> bool:
+        """Whether a field perturbs the plant's aerodynamics (which needs a ``[wind]`` section)."""
+        return any(getattr(self, f) != 1.0 for f in ("rotor_drag_scale", "body_drag_scale",
+                                                      "inflow_scale", "motor_efficiency_scale"))
+
+
 class Scenario(_M):
     """A validated scenario (the TOML file's content)."""
 
-    name: str
+    name: str = Field(min_length=1, max_length=MAX_NAME_CHARS)
     description: str = ""
     paper: str = ""
     tags: list[str] = []
@@ -336,6 +402,7 @@ class Scenario(_M):
     wind_estimation: WindEstimationSpec | None = None
     checks: ChecksSpec = ChecksSpec()
     world: WorldSpec | None = None
+    mismatch: MismatchSpec | None = None
 
     # builders ---------------------------------------------------------------
     def build_vehicle(self) -> VehicleParams:
@@ -349,6 +416,71 @@ class Scenario(_M):
         if v.mass is not None:
             veh = replace(veh, mass=v.mass)
         return veh
+
+    def draw_mismatch(self) -> dict:
+        """The run's ``[mismatch]`` values (ranges drawn with the seed); {} without the section.
+
+        Keys: the :class:`MismatchSpec` fields (floats, ``com_offset`` a 3-tuple in m, body FRD).
+        """
+        mm = self.mismatch
+        if mm is None:
+            return {}
+        rng = np.random.default_rng(self._seed(mm.seed))
+        out = {f: self._draw(getattr(mm, f), rng) for f in (
+            "rotor_drag_scale", "body_drag_scale", "inflow_scale", "mass_scale", "mass_offset",
+            "motor_efficiency_scale")}
+        out["com_offset"] = tuple(float(x) for x in mm.com_offset)
+        return out
+
+    def build_plant_vehicle(self) -> VehicleParams:
+        """The vehicle the plant flies: :meth:`build_vehicle` perturbed by ``[mismatch]``."""
+        veh = self.build_vehicle()
+        d = self.draw_mismatch()
+        if not d:
+            return veh
+        mass = veh.mass * d["mass_scale"] + d["mass_offset"]
+        if not mass > 0:
+            raise ScenarioError(f"{self.name}: mismatch: the plant's mass {veh.mass:g} kg × "
+                                f"{d['mass_scale']:g} + {d['mass_offset']:g} kg = {mass:g} kg is not > 0")
+        c = np.asarray(d["com_offset"])
+        hubs = tuple(tuple(float(x) for x in np.asarray(r) - c) for r in veh.rotor_positions)
+        try:
+            return replace(veh, mass=mass, rotor_positions=hubs)
+        except ParameterError as e:
+            raise ScenarioError(f"{self.name}: mismatch: {e}") from None
+
+    def build_plant_aero(self):
+        """The plant's :class:`~aerowrench.aero.params.AeroParams`: the vehicle preset's, perturbed
+        by ``[mismatch]``; None without a ``[wind]`` section (no plant aerodynamics)."""
+        import dataclasses
+
+        from ..aero.params import aero_preset
+
+        if self.wind is None:
+            return None
+        aero = aero_preset(self.vehicle.preset)
+        d = self.draw_mismatch()
+        if not d:
+            return aero
+        try:
+            motor = dataclasses.replace(aero.motor,
+                                        eta_motor=aero.motor.eta_motor * d["motor_efficiency_scale"])
+        except ValueError as e:
+            raise ScenarioError(f"{self.name}: mismatch.motor_efficiency_scale: {e}") from None
+        return dataclasses.replace(
+            aero, name=f"{aero.name}+mismatch",
+            rotor_drag=tuple(x * d["rotor_drag_scale"] for x in aero.rotor_drag),
+            cd_area=aero.cd_area * d["body_drag_scale"], k_inflow=aero.k_inflow * d["inflow_scale"],
+            motor=motor)
+
+    def model_kwargs(self, plant=None) -> dict:
+        """What :func:`~aerowrench.sim.harness.simulate` needs besides the plant vehicle: the nominal
+        vehicle as the observer's and controller's model and, for the built-in plant (``plant``
+        None), the plant's aerodynamics."""
+        kw = {"estimator_vehicle": self.build_vehicle()}
+        if plant is None and self.mismatch is not None and self.wind is not None:
+            kw["aero"] = self.build_plant_aero()
+        return kw
 
     def build_trajectory(self):
         t = self.trajectory
@@ -526,12 +658,9 @@ class Scenario(_M):
         from ..plant.mujoco import MujocoPlant
 
         w = self.world
-        aero = None
-        if self.wind is not None:  # the same aerodynamics as the built-in plant's, through xfrc_applied
-            from ..aero.params import aero_preset
-
-            aero = aero_preset(self.vehicle.preset)
-        return MujocoPlant(self.build_vehicle(), dt_physics or self.sim.dt_physics, self.build_world(),
+        # the same aerodynamics as the built-in plant's, through xfrc_applied
+        aero = self.build_plant_aero()
+        return MujocoPlant(self.build_plant_vehicle(), dt_physics or self.sim.dt_physics, self.build_world(),
                            guards=bool(w and w.guards), integrator=w.integrator if w else "RK4", aero=aero)
 
     def with_seed(self, seed: int) -> Scenario:
@@ -550,7 +679,7 @@ def _fmt_error(path: str, e: ValidationError) -> str:
             msg = "unknown field"
         elif isinstance(err.get("input"), str) and err["type"].startswith(("float", "int")):
             desc = ""
-            msg += f" (give a plain number in SI units{desc}, got {err['input']!r})"
+            msg += f" (give a plain number in SI units{desc}, got {err['input']!r:.80})"
         lines.append(f"  {loc}: {msg}")
     return "\n".join(lines)
 
@@ -558,14 +687,8 @@ def _fmt_error(path: str, e: ValidationError) -> str:
 def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; every problem is a :class:`ScenarioError` naming the field."""
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ScenarioError(f"{path}: cannot read: {e.strerror or e}") from None
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{path}: not valid TOML: {e}") from None
+    # size (MAX_TOML_BYTES), UTF-8, syntax and nesting depth checked; errors name the file
+    data = read_toml_file(path, "a scenario file", ScenarioError)
     if not data:
         raise ScenarioError(f"{path}: the file is empty: a scenario needs at least a [trajectory] (see "
                             "the shipped scenarios, 'aerowrench list')")
@@ -581,12 +704,23 @@ def load_scenario(path: str | Path) -> Scenario:
         sc.build_disturbances()
         sc.build_config()
         sc.build_wind()
+        if sc.mismatch is not None and sc.mismatch.touches_aero() and sc.wind is None:
+            raise ScenarioError(f"{path}: mismatch: drag, inflow and motor-efficiency scales perturb the "
+                                "plant's aerodynamics, which need a [wind] section (speed = 0 for calm air)")
+        sc.build_plant_vehicle()
+        sc.build_plant_aero()
         if sc.wind_estimation is not None and sc.wind is None:
             raise ScenarioError(f"{path}: wind_estimation needs a [wind] section (use speed = 0 for calm "
                                 "air): the estimator's model needs the plant's aerodynamics")
         sc.build_world()
     except ParameterError as e:
         raise ScenarioError(f"{path}: {e}") from None
+    except ScenarioError as e:
+        if str(path) in str(e):
+            raise
+        raise ScenarioError(f"{path}: {e}") from None
+    except (ArithmeticError, ValueError) as e:  # e.g. a random range too wide to draw from
+        raise ScenarioError(f"{path}: a value is out of range ({type(e).__name__}: {e})") from None
     return sc
 
 
@@ -621,10 +755,20 @@ def list_scenarios() -> list[Path]:
 def find_scenario(name_or_path: str) -> Path:
     """A scenario by file path or by name (``exp1_wind_hover``)."""
     p = Path(name_or_path)
-    if p.suffix == ".toml" or p.exists():
+
+    def exists(q: Path) -> bool:
+        try:
+            return q.exists()
+        except (OSError, ValueError):  # a name too long for the file system, a NUL byte
+            return False
+
+    if p.suffix == ".toml" or exists(p):
         return p
     cand = scenario_dir() / f"{name_or_path}.toml"
-    if cand.exists():
+    if exists(cand):
         return cand
-    names = ", ".join(q.stem for q in list_scenarios())
-    raise ScenarioError(f"no scenario {name_or_path!r}; known: {names}")
+    from ..errors import did_you_mean
+
+    stems = [q.stem for q in list_scenarios()]
+    raise ScenarioError(f"no scenario {name_or_path!r}{did_you_mean(name_or_path, stems)} "
+                        f"(known: {', '.join(stems)})")

@@ -117,6 +117,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from .._choices import ESTIMATORS, FRAMES, QUAT_ORDERS
 from ..atomic import atomic_path
 from ..errors import LogError, ParameterError
 from ..sensors import Measurement
@@ -135,16 +136,10 @@ __all__ = [
     "check_gravity",
 ]
 
-#: Declarable frame conventions (world/body).
-FRAMES = ("ned-frd", "enu-flu")
-#: Declarable quaternion component orders.
-QUAT_ORDERS = ("wxyz", "xyzw")
 #: Optional actuator columns: kind -> (schema base, per rotor?).
 _ACTUATOR_COLUMNS = {"motor_cmd": ("meas_motor_cmd", True), "pwm": ("meas_pwm", True),
                      "thrust_sp": ("meas_thrust_sp", False), "battery_v": ("meas_battery_v", False)}
 
-#: Estimator names and what each needs beyond IMU, attitude and rotor speeds.
-ESTIMATORS = ("momentum", "acceleration", "hybrid")
 
 _GROUPS: list[tuple[str, str, tuple[str, ...], str]] = [
     ("acc_B", "meas_acc_B", XYZ, "accelerometer specific force"),

@@ -106,6 +106,7 @@ without IMU, attitude or any rotor-speed/command topic nothing can run.
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 import math
 import re
@@ -114,8 +115,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import LogError, ParameterError
+from ..errors import AerowrenchError, LogError, ParameterError
 from ..vehicle import G, VehicleParams
+from .actuators import ActuatorModel, equivalent_omega, relative_thrust
 from .tabular import ESTIMATORS, MeasurementLog
 
 __all__ = [
@@ -137,6 +139,10 @@ MIN_ESC_RATE_HZ = 20.0
 _MIN_IMU_SAMPLES = 50
 _MIN_IMU_SPAN_S = 1.0
 _REL_TS_INVALID = 2147483647
+#: Largest ULog file read (bytes): the whole file is held in memory.
+MAX_ULOG_BYTES = 4_000_000_000
+#: Plausible median IMU sample period (s): 10 kHz to 1 Hz.
+MIN_MEDIAN_DT_S, MAX_MEDIAN_DT_S = 1e-4, 1.0
 
 _TOPICS = [
     "sensor_combined",
@@ -622,6 +628,10 @@ def vehicle_from_px4_params(
 def _load(path: Path, allow_truncated: bool):
     if not path.is_file():
         raise LogError(f"{path}: no such file")
+    size = path.stat().st_size
+    if size > MAX_ULOG_BYTES:
+        raise LogError(f"{path}: {size:,} bytes is too large for a ULog file "
+                       f"(limit {MAX_ULOG_BYTES:,} bytes)")
     data = path.read_bytes()
     if len(data) == 0:
         raise LogError(f"{path}: empty file")
@@ -699,6 +709,27 @@ def _output_map(params: dict, n: int) -> tuple[str | None, list[int]]:
     return None, list(range(n))
 
 
+def _log_errors(read):
+    """``read`` with every failure that is not already the package's own error turned into a
+    :class:`LogError` naming the file: a damaged log can break pyulog or the topic tables in ways
+    (``KeyError``, ``IndexError``, ``struct.error``, ...) that no check above foresees."""
+
+    @functools.wraps(read)
+    def wrapper(path, *args, **kwargs):
+        try:
+            return read(path, *args, **kwargs)
+        except AerowrenchError:
+            raise
+        except MemoryError:
+            raise LogError(f"{path}: not enough memory to read this ULog file") from None
+        except Exception as e:  # a corrupt log: name the file and what failed
+            raise LogError(f"{path}: corrupt or unsupported ULog content ({type(e).__name__}: "
+                           f"{str(e)[:200]})") from e
+
+    return wrapper
+
+
+@_log_errors
 def read_ulog(
     path,
     vehicle: VehicleParams | None = None,
@@ -984,7 +1015,7 @@ def read_ulog(
                                         _param(params, "PWM_MAIN_MAX", 2000.0))) for c in chan])
             fac = float(_param(params, "THR_MDL_FAC", 0.0))
             s = np.clip((np.nan_to_num(pwm, nan=0.0) - lo) / (hi - lo), 0.0, 1.0)
-            rel_thrust = fac * s**2 + (1.0 - fac) * s
+            rel_thrust = relative_thrust(s, ActuatorModel.px4(min(max(fac, 0.0), 1.0)).curve)
             model = (f"s = (output - MIN)/(MAX - MIN) with {prefix} MIN {lo.tolist()}, MAX "
                      f"{hi.tolist()} µs on channels {[c + 1 for c in chan]}; relative thrust "
                      f"= {fac:g}·s² + {1 - fac:g}·s (THR_MDL_FAC); T_i = CT_i·rel_i")
@@ -1014,6 +1045,10 @@ def read_ulog(
     if len(ts_k) > 2:
         dts = np.diff(ts_k)
         med = float(np.median(dts))
+        if not MIN_MEDIAN_DT_S * (1 - 1e-9) <= med * 1e-6 <= MAX_MEDIAN_DT_S * (1 + 1e-9):
+            raise LogError(f"{path}: sensor_combined has a median sample period of {med * 1e-6:.3g} s; "
+                           f"an IMU samples every {MIN_MEDIAN_DT_S:g} to {MAX_MEDIAN_DT_S:g} s "
+                           "(damaged timestamps?)")
         gaps = np.flatnonzero(dts > 5 * med)
         if len(gaps):
             warnings.append(
@@ -1053,7 +1088,9 @@ def read_ulog(
     else:
         u_k = np.clip(interp_linear(rel(ts_cmd), c_c["u"], tk), 0.0, 1.0)
         ct = geo["ct"] if (geo is not None and geo["n"] == n) else np.ones(n)
-        omega = np.sqrt(u_k * (ct / float(np.mean(ct))))
+        act_model = ActuatorModel(kind="motor_cmd", trim=tuple(ct / float(np.mean(ct))))
+        actuators = {"motor_cmd": u_k}
+        omega = equivalent_omega(tk, actuators, act_model, 1.0, n)
         omega_units = "normalised"
         resampling["omega"] = (f"linear interpolation of the relative thrust, {src}."
                                f"{time_fields[src]}, then omega = sqrt(CT_i/mean(CT)·rel)")
@@ -1208,6 +1245,7 @@ def read_ulog(
         "rotor_source": src,
         "rotor_source_reason": reason,
         "thrust_model": thrust_model,
+        **({"actuator_model": act_model.to_dict()} if src != "esc" else {}),
         "omega_units": omega_units,
         "mass_normalised": mass_normalised,
         "has_position": lpos is not None,
@@ -1218,7 +1256,8 @@ def read_ulog(
         "topic_rates_hz": {k: v["rate_hz"] for k, v in topic_info.items()},
         "warnings": warnings,
     }
-    log = MeasurementLog(tk * 1e-6, acc, gyro, omega, p_W, v_W, q, power, series, meta)
+    log = MeasurementLog(tk * 1e-6, acc, gyro, omega, p_W, v_W, q, power, series, meta,
+                         actuators if src != "esc" else {})
     px4_info = {
         "params": params,
         "changed_params": list(ulog.changed_parameters),
