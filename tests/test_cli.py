@@ -27,7 +27,7 @@ def test_run_writes_log_metrics_figures(tmp_path):
     assert len(log) == 1500 and "det_chi2_flag" in log.columns
     for f in ("tracking", "wrench", "detection", "path3d"):
         assert (out / f"{f}.png").stat().st_size > 10_000
-    assert not list(out.glob(".*")), "no temporary files left"
+    assert [p.name for p in out.glob(".*")] == [".aerowrench-output.json"], "no temporary files left"
 
 
 def test_unknown_estimator_exits_2_with_one_line():

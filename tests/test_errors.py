@@ -14,6 +14,7 @@ import pandas as pd
 import pytest
 
 from aerowrench.atomic import (
+    MANIFEST,
     atomic_dir,
     atomic_path,
     check_output_dir,
@@ -177,11 +178,25 @@ def test_out_existing_file_dev_null_and_long_name_refused_before_running(tmp_pat
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile"]
 
 
-def test_foreign_folder_is_not_replaced(tmp_path, capsys):
-    (tmp_path / "src.py").write_text("x = 1\n")
+@pytest.mark.parametrize("name", ["src.py", "thesis.txt", "results.csv", "notes.md"])
+def test_foreign_folder_is_not_replaced(tmp_path, capsys, name):
+    """A folder with a file the tool did not write is never replaced, whatever the file's suffix
+    (an output-looking ``.csv`` or ``.txt`` of the user's included)."""
+    (tmp_path / name).write_text("x = 1\n")
     assert main(["run", SCENARIO, "--out", str(tmp_path)]) == 2
-    _one_error_line(capsys, "holds other files than aerowrench outputs")
-    assert (tmp_path / "src.py").read_text() == "x = 1\n"
+    _one_error_line(capsys, "not an earlier aerowrench output folder")
+    assert (tmp_path / name).read_text() == "x = 1\n"
+
+
+def test_user_file_added_to_an_output_folder_is_kept(tmp_path, capsys):
+    """An earlier output folder to which the user added a file of their own is not replaced either."""
+    out = tmp_path / "r"
+    with atomic_dir(out) as tmp:
+        write_json(tmp / "metrics.json", {"run": 1})
+    (out / "my-notes.txt").write_text("keep me\n")
+    with pytest.raises(OutputError, match="not an earlier aerowrench output folder"):
+        check_output_dir(out)
+    assert (out / "my-notes.txt").read_text() == "keep me\n"
 
 
 def test_identify_out_existing_folder(tmp_path, capsys):
@@ -283,7 +298,7 @@ def test_stale_temporaries_of_a_killed_process_are_removed(tmp_path):
         write_json(tmp / "metrics.json", {"ok": True})
     write_json(tmp_path / "m.json", {})
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(["r", "m.json", other.name])
-    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == ["metrics.json"]
+    assert sorted(p.name for p in (tmp_path / "r").iterdir()) == [MANIFEST, "metrics.json"]
 
 
 def test_folder_set_aside_by_a_killed_rename_is_put_back(tmp_path):
@@ -305,11 +320,11 @@ def test_existing_output_folder_replaced_only_on_success(tmp_path):
             write_json(tmp / "metrics.json", {"run": 2})
             raise KeyboardInterrupt
     assert sorted(p.name for p in tmp_path.iterdir()) == ["r"]
-    assert sorted(p.name for p in out.iterdir()) == ["a.png", "metrics.json"]
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "a.png", "metrics.json"]
     assert '"run": 1' in (out / "metrics.json").read_text()
     with atomic_dir(out) as tmp:
         write_json(tmp / "metrics.json", {"run": 3})
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json"], "replaced as a whole"
+    assert sorted(p.name for p in out.iterdir()) == [MANIFEST, "metrics.json"], "replaced as a whole"
     assert oct(out.stat().st_mode & 0o777) == oct(0o777 & ~_umask())
     check_output_dir(out)  # an aerowrench output folder may be replaced
 

@@ -33,10 +33,6 @@ from .errors import OutputError
 __all__ = ["atomic_path", "atomic_dir", "check_output_file", "check_output_dir", "write_json",
            "write_text", "write_frame", "file_mode", "clean_stale"]
 
-#: Suffixes of the files aerowrench writes into its output folders (an existing folder holding
-#: anything else is not replaced).
-OUTPUT_SUFFIXES = frozenset({".parquet", ".csv", ".json", ".png", ".pdf", ".svg", ".md", ".toml", ".npz",
-                             ".txt"})
 _TMP_RE = re.compile(r"^\.(?P<stem>.+)\.(?P<kind>tmp|old)-(?P<pid>\d+)-")
 
 
@@ -234,23 +230,48 @@ def atomic_path(path: str | Path):
         raise
 
 
-def _replaceable(d: Path, depth: int = 0) -> bool:
-    """Whether an existing folder may be replaced: empty or holding only aerowrench outputs."""
+#: The file an output folder written by :func:`atomic_dir` carries: the names of what was written in it.
+MANIFEST = ".aerowrench-output.json"
+
+
+def _listing(d: Path) -> set[str] | None:
+    """Relative paths of the files under ``d`` (None: a link, or unreadable)."""
+    out = set()
+    for root, dirs, files in os.walk(d):
+        for name in dirs + files:
+            p = Path(root) / name
+            if p.is_symlink():
+                return None
+            if p.is_file():
+                out.add(p.relative_to(d).as_posix())
+    return out
+
+
+def _replaceable(d: Path) -> bool:
+    """Whether an existing folder may be replaced: empty, or an earlier aerowrench output folder whose
+    files are all ones it wrote (its manifest lists them). A file the tool did not write -- a user's
+    notes, a thesis -- is never deleted, whatever its name."""
     try:
-        entries = list(os.scandir(d))
+        names = {e.name for e in os.scandir(d)} - {n for n in os.listdir(d) if _TMP_RE.match(n)}
     except OSError:
         return False
-    for e in entries:
-        if e.name.startswith(".") and _TMP_RE.match(e.name):
-            continue
-        if e.is_symlink():
-            return False
-        if e.is_dir():
-            if depth >= 3 or not _replaceable(Path(e.path), depth + 1):
-                return False
-        elif not (e.is_file() and Path(e.name).suffix.lower() in OUTPUT_SUFFIXES):
-            return False
-    return True
+    if not names:
+        return True
+    if MANIFEST not in names:
+        return False
+    try:
+        written = set(json.loads((d / MANIFEST).read_text(encoding="utf-8"))["files"])
+        present = _listing(d)
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return present is not None and present - {MANIFEST} <= written
+
+
+def _write_manifest(tmp: Path) -> None:
+    files = sorted((_listing(tmp) or set()) - {MANIFEST})
+    with open(tmp / MANIFEST, "w", encoding="utf-8") as fh:
+        json.dump({"written_by": "aerowrench", "files": files}, fh, indent=1)
+    os.chmod(tmp / MANIFEST, file_mode())
 
 
 class _Blocked:
@@ -286,8 +307,9 @@ def check_output_dir(path: str | Path, what: str = "--out") -> Path:
             raise OutputError(str(path), f"exists and is not a folder ({what} names an output folder)",
                               _errno.ENOTDIR)
         if not _replaceable(path):
-            raise OutputError(str(path), "holds other files than aerowrench outputs; give a new "
-                                         f"or empty folder as {what}", _errno.EEXIST)
+            raise OutputError(str(path), "is not empty and not an earlier aerowrench output folder (it "
+                                         "holds files the tool did not write, which it will not delete); "
+                                         f"give a new or empty folder as {what}", _errno.EEXIST)
     _check_names(path)
     return path
 
@@ -314,6 +336,7 @@ def atomic_dir(path: str | Path, what: str = "--out"):
     old = None
     try:
         yield tmp
+        _write_manifest(tmp)
         with _Blocked():
             if os.path.lexists(path):
                 old = Path(tempfile.mkdtemp(prefix=f".{_stem(path.name)}.old-{os.getpid()}-",
