@@ -421,9 +421,9 @@ def _add_aero_commands(sub) -> None:
                                         "wind-tunnel data set")
     p.add_argument("dataset", help="Parquet file from 'aerowrench wind-tunnel'")
     p.add_argument("--out", default=None, help="model file (default <dataset>.aero.npz)")
-    p.add_argument("--holdout", type=_number(float, 0.0, 0.9, lo_open=True), default=0.25,
+    p.add_argument("--holdout", type=_number(float, 0.0, 0.9), default=0.25,
                    help="fraction of (speed, direction) conditions held out for the comparison "
-                        "(default 0.25)")
+                        "(default 0.25; 0: fit on all, no comparison)")
     p.add_argument("--seed", type=SEED, default=0, help="seed of the split and the MLP (integer >= 0)")
     p.add_argument("--hidden", type=_number(int, 1, 4096), default=32,
                    help="hidden units of the MLP (default 32)")
