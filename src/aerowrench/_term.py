@@ -143,3 +143,27 @@ def wrote_line(out_dir: str | os.PathLike[str] | None, files: Mapping[str, objec
         width = console().width
     return "\n".join(textwrap.wrap(text, width=max(width, 20), subsequent_indent="  ",
                                    break_long_words=False, break_on_hyphens=False))
+
+
+def observer_health_lines(metrics: Mapping, n_samples: int, indent: str = "  ") -> list[str]:
+    """What the observer's validity layer did in a run or log, for the summary: dropped samples per
+    channel, invalid, saturated and out-of-model samples (nothing when all were clean).
+
+    ``metrics``: a run's or log's ``metrics.json`` content (``dropped_samples``, ``invalid_samples``,
+    ``saturated_samples``, ``model_invalid_samples``); ``n_samples``: the observer's samples.
+    """
+    out = []
+    n = max(int(n_samples), 1)
+    dropped = {k: v for k, v in (metrics.get("dropped_samples") or {}).items() if v}
+    if dropped:
+        out.append(f"{indent}dropped samples (not finite, implausible or a jump no vehicle makes): "
+                   + ", ".join(f"{k} {v}" for k, v in dropped.items())
+                   + f"; estimate invalid on {metrics.get('invalid_samples', 0)} samples")
+    if metrics.get("saturated_samples"):
+        out.append(f"{indent}rotors at a speed limit on {metrics['saturated_samples']} samples "
+                   f"({metrics['saturated_samples'] / n:.1%})")
+    if metrics.get("model_invalid_samples"):
+        out.append(f"{indent}outside the vehicle's or aerodynamic model's range on "
+                   f"{metrics['model_invalid_samples']} samples ({metrics['model_invalid_samples'] / n:.1%}; "
+                   "detectors off there)")
+    return out

@@ -154,8 +154,10 @@ def cmd_run(args) -> int:
 
     o = outs[0]
     o.files = write_run(o.scenario, o.result, o.checks, out, args.format, not args.no_figures)
-    from ._term import wrote_line
+    from ._term import observer_health_lines, wrote_line
 
+    for line in observer_health_lines(o.result.metrics, len(o.result.log)):
+        print(line)
     print(wrote_line(out, o.files))
     return 3 if (args.strict and not o.checks["all_passed"]) else 0
 

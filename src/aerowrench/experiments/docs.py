@@ -20,7 +20,9 @@ import annotated_types as at
 from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
+from .._files import MAX_TOML_BYTES, MAX_TOML_DEPTH
 from . import scenarios as s
+from .scenarios import MAX_STEPS
 
 __all__ = ["SECTIONS", "NOTES", "scenario_reference", "reachable_models", "main"]
 
@@ -388,6 +390,9 @@ def scenario_reference() -> str:
         "random element combines its own `seed` field with the run's seed, so two elements do not share "
         "draws.",
         "- A *vector* is `[x, y, z]`; *required* fields have no default.",
+        f"- Limits: the file is UTF-8 text of at most {MAX_TOML_BYTES:,} bytes, nested at most "
+        f"{MAX_TOML_DEPTH} tables deep; a run has at most {MAX_STEPS:.0e} physics steps "
+        "(`duration / dt_physics`); names are 1-200 characters.",
         "",
         "A minimal file:",
         "",
