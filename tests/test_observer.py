@@ -181,3 +181,58 @@ def test_mujoco_wall_in_wind_localises_on_the_contact_part(tmp_path):
     assert m["contact_location_median_err_m"] < 0.005
     assert m["wind_rmse_m_s"] < 0.15
     assert m["contact_detection_latency_s"] <= 0.02 and m["contact_false_alarm_events"] == 0
+
+
+def _meas_at_speed(t, omega, veh=SEED):
+    """A level, still vehicle reading 1 g with the given rotor speeds (perfect sensors)."""
+    return Measurement(t, np.array([0.0, 0.0, -veh.g]), np.zeros(3), np.asarray(omega, dtype=float),
+                       np.zeros(3), np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0]))
+
+
+def test_rotor_speeds_beyond_the_model_disarm_the_detectors():
+    """Rotor speeds 10 % above omega_max (a plausible reading, so not dropped, but outside the thrust
+    model) while the accelerometer reads 1 g: the estimate shows the excess thrust as a large external
+    force, yet every such sample is "model not valid" and saturated, and no detector fires on it;
+    the same kind of excess at a speed inside the model is flagged."""
+    obs = Observer(ObserverConfig(noise="perfect"), SEED, dt=0.01, noise_covariance=EYE6 * 1e-6)
+    h = SEED.hover_omega
+    inside = 0.9 * SEED.omega_max  # (0.9² ω_max² - h²) k_f n: several newtons inside the model
+    out = []
+    for k in range(400):
+        om = 1.1 * SEED.omega_max if 100 <= k < 200 else (inside if 300 <= k else h)
+        e = obs.step(_meas_at_speed(0.01 * k, np.full(SEED.n_rotors, om)), 0.01)
+        out.append((e.contact, e.model_valid, e.saturated, float(np.linalg.norm(e.f_ext_W))))
+    flags, valid, sat, f = (np.array(x) for x in zip(*out, strict=True))
+    assert valid[:100].all() and not valid[100:200].any() and valid[200:].all()
+    assert sat[100:200].all() and not sat[:100].any() and not sat[200:].any()
+    assert f[150:200].min() > 5.0, "the estimate does see the excess thrust"
+    assert not flags[:300].any()
+    assert flags[300:].any(), "an excess inside the model's range is a contact"
+    s = obs.stats()
+    assert s["model_invalid_samples"] == 100 and s["saturated_samples"] == 100
+
+
+@pytest.mark.parametrize("disarms", [None, True])
+def test_a_push_that_saturates_the_rotors_is_flagged(disarms):
+    """A 12 N downward push on the 0.5 kg vehicle drives the rotors to omega_max: those samples are
+    flagged saturated (measured: about 110 of 400 control steps) and counted. The simulation measures
+    its rotor speeds, so by default the estimate stays trusted and the push is flagged throughout;
+    where saturation disarms (rotor speeds from commands) no detector fires on a saturated sample."""
+    dist = [PointForce((0.0, 0.0, 12.0), (0.0, 0.0, 0.0), Box(2.0, 3.0), kind="contact")]
+    ocfg = ObserverConfig(k_f=5.0, validity={"saturation_disarms": disarms})
+    r = simulate(SEED, Hover((0.0, 0.0, -1.0)), dist,
+                 SimConfig(duration=4.0, observer=ocfg, sensors=REALISTIC, seed=1))
+    L = r.log
+    sat = L.est_saturated.to_numpy()
+    assert 80 <= sat.sum() <= 140
+    assert r.metrics["saturated_samples"] == sat.sum()
+    t = L.t.to_numpy()
+    assert not sat[(t < 2.0) | (t > 3.5)].any(), "only while pushed"
+    flags = L[[c for c in L if c.startswith("det_") and c.endswith("_flag")]].to_numpy()
+    chi2 = L.det_chi2_flag.to_numpy()
+    if disarms:
+        assert not flags[sat].any()
+        assert chi2[(t > 2.0) & (t < 3.0) & ~sat].any(), "detected where not saturated"
+    else:
+        assert chi2[(t > 2.05) & (t < 3.0)].all(), "held through the saturation"
+    assert L.est_model_valid.all()

@@ -62,6 +62,7 @@ __all__ = [
     "est_model_batch",
     "wind_prep",
     "wind_ekf_step",
+    "observer_run",
 ]
 
 
@@ -616,3 +617,474 @@ def wind_prep(q, w, acc, mass, k_f, Pm, rel, abs_, model_W, R, fm, sig_p):
     fm[0] = mass * acc[0]
     fm[1] = mass * acc[1]
     fm[2] = mass * acc[2] + T
+
+
+# =========================================================================== the observer, compiled
+#
+# :meth:`aerowrench.observer.Observer.run`: the chain of :meth:`Observer.step` (validity layer, wind
+# filter, wrench estimator, domain flags, detectors) over a block of samples in one call. The Python
+# ``step`` is the readable reference; tests/test_observer_compiled.py checks both agree to 1e-9.
+# The layouts below are shared with :mod:`aerowrench.observer`, which builds the parameter vector
+# from the observer's own fields (one configuration).
+
+#: channel order of the validity layer (``observer.CHANNELS``), then the clock
+OBS_CHANNELS = ("acc", "gyro", "omega", "pos", "vel", "att", "power")
+#: the float parameters of :func:`observer_run`, in order
+OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_speed", "max_position",
+               "omega_limit", "max_power", "quat_norm_tol", "max_gap", "rearm_time", "mass", "g",
+               "k_f_x", "k_f_y", "k_f_z", "k_m_x", "k_m_y", "k_m_z", "chi2_threshold", "rel2",
+               "seed_threshold", "nis_gate", "power_gate", "arm_time", "sat_hi", "sat_lo",
+               "model_omega_max", "airspeed_max", "veh_k_f", "power_noise_rel", "power_noise_abs",
+               "power_model_W", "q_wind", "q_contact_factor", "model_rel_force", "gate_f", "aero_k_f",
+               "rho", "rotor_area", "d_xy", "d_z", "cd_area", "k_inflow", "eta", "p_idle", "power_window",
+               "flying_omega2", "release_floor2", "release_keep2", "reacquire_time", "sigma_p0",
+               "saturation_disarms")
+#: the scalar state of :func:`observer_run` (``S``), by slot
+OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
+             "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
+             "pending": 24, "wind_pending": 25, "has_aero": 26, "aero": 27, "valid": 33,
+             "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
+             "reacquire_until": 43}
+OBS_STATE_SIZE = 44
+#: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
+OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
+           "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
+           "chi2_stat": 26, "chi2_flag": 27, "nis_stat": 28, "nis_flag": 29, "power_stat": 30,
+           "power_flag": 31, "saturated": 32, "model_valid": 33, "f_contact_B": 34, "dt": 37}
+OBS_OUT_SIZE = 38
+
+
+@nb.njit(cache=True)
+def _obs_check(ch, v, t, last_has, last_t, last_val, fp):
+    """One channel of ``observer.check_measurement`` (same rules, same limits): usable or not."""
+    if ch == 2 or ch == 6:  # omega, power: every entry in range (NaN fails)
+        top = fp[6] if ch == 2 else fp[7]
+        bottom = 0.0 if ch == 2 else -fp[7]
+        for i in range(v.shape[0]):
+            if not (bottom <= v[i] <= top):
+                return False
+        return True
+    s2 = 0.0
+    for i in range(v.shape[0]):
+        s2 += v[i] * v[i]
+    if ch == 0 or ch == 1:
+        lim = fp[0] if ch == 0 else fp[2]
+        step = fp[1] if ch == 0 else fp[3]
+        good = s2 <= lim * lim
+        if good and last_has[ch] and t - last_t[ch] <= fp[9]:
+            d2 = 0.0
+            for i in range(3):
+                d = v[i] - last_val[ch, i]
+                d2 += d * d
+            good = d2 <= step * step
+        return good
+    if ch == 3:
+        return s2 <= fp[5] * fp[5]
+    if ch == 4:
+        return s2 <= fp[4] * fp[4]
+    if s2 == s2:
+        return abs(math.sqrt(s2) - 1.0) <= fp[8]
+    return False
+
+
+@nb.njit(cache=True)
+def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, method, power_test,
+                 needs, needs_all, fp, J, A, info, var0, sig_f, rpos, nit, S, WX, WP,
+                 last_has, last_t, last_val, HIST, counts, out):
+    """:meth:`aerowrench.observer.Observer.step` over ``N`` samples, the state carried in place.
+
+    Inputs (sample ``k``): time ``T`` (N,) s and step ``DT`` (N,) s, ``ACC``, ``GYR``, ``POS``, ``VEL``
+    (N, 3) (m/s², rad/s, m, m/s), ``OM`` (N, n) rad/s, ``Q`` (N, 4) (w, x, y, z), ``PW`` (N, n) W
+    (read only when ``has_pw``). ``kind``: 0 momentum, 1 acceleration, 2 hybrid; ``wind_mode``: the
+    wind filter runs (``method`` 0 power, 1 force, 2 fusion); ``needs`` / ``needs_all`` (7,) bool:
+    the channels (:data:`OBS_CHANNELS`) the wrench estimator / any stage reads; ``fp``: the
+    :data:`OBS_FPARAMS`; ``J`` (3, 3) inertia, ``A`` (4, n) allocation matrix, ``info`` (6, 6) the
+    chi-square detector's inverse covariance, ``var0`` (6,) the wind-mode remainder variances,
+    ``sig_f`` (3,) the wind filter's force sigmas, ``rpos`` (n, 3) the aerodynamic model's rotor
+    positions, ``nit`` its inflow iterations.
+
+    State (updated in place): ``S`` (:data:`OBS_STATE`), wind ``WX`` (3,) and covariance ``WP``
+    (3, 3), last accepted sample per channel ``last_has`` (7,), ``last_t`` (7,), ``last_val``
+    (7, max(4, n)), the release rule's ring of the last ``M`` samples' ``(f_ext_W, f_contact_W,
+    previous flag)`` ``HIST`` (M, 7) (wind mode), ``counts`` (12,) int: dropped per channel and
+    clock, coasted, invalid, saturated, model-invalid samples. Output: ``out`` (:data:`OBS_OUT_SIZE`, N)
+    (:data:`OBS_OUT`), one contiguous row per quantity.
+    """
+    N = T.shape[0]
+    n = OM.shape[1]
+    mass, g, max_gap = fp[11], fp[12], fp[9]
+    ok = np.zeros(7, dtype=np.bool_)
+    present = np.ones(7, dtype=np.bool_)
+    present[6] = has_pw
+    h_acc = np.empty(3)
+    h_gyr = np.empty(3)
+    h_vel = np.empty(3)
+    h_q = np.empty(4)
+    h_om = np.empty(n)
+    h_pw = np.zeros(n)
+    R = np.empty((3, 3))
+    fm = np.empty(3)
+    sig_p = np.empty(n)
+    wout = np.zeros(10)
+    e = np.empty(6)
+    for k in range(N):
+        t = T[k]
+        dt = DT[k]
+        t_raw = t
+        has_tprev = S[23] == S[23]
+        time_ok = math.isfinite(t) and math.isfinite(dt) and dt > 0 and (not has_tprev or t > S[23])
+        # 0. validity
+        if not time_ok:
+            counts[7] += 1
+            for c in range(7):
+                ok[c] = False
+            t = S[23] if has_tprev else 0.0
+            dt = 0.0
+        else:
+            ok[0] = _obs_check(0, ACC[k], t, last_has, last_t, last_val, fp)
+            ok[1] = _obs_check(1, GYR[k], t, last_has, last_t, last_val, fp)
+            ok[2] = _obs_check(2, OM[k], t, last_has, last_t, last_val, fp)
+            ok[3] = _obs_check(3, POS[k], t, last_has, last_t, last_val, fp)
+            ok[4] = _obs_check(4, VEL[k], t, last_has, last_t, last_val, fp)
+            ok[5] = _obs_check(5, Q[k], t, last_has, last_t, last_val, fp)
+            ok[6] = _obs_check(6, PW[k], t, last_has, last_t, last_val, fp) if has_pw else False
+        all_ok = True
+        for c in range(7):
+            if not present[c]:
+                continue
+            if ok[c]:
+                if c == 0:
+                    v = ACC[k]
+                elif c == 1:
+                    v = GYR[k]
+                elif c == 2:
+                    v = OM[k]
+                elif c == 3:
+                    v = POS[k]
+                elif c == 4:
+                    v = VEL[k]
+                elif c == 5:
+                    v = Q[k]
+                else:
+                    v = PW[k]
+                last_has[c] = True
+                last_t[c] = t
+                for i in range(v.shape[0]):
+                    last_val[c, i] = v[i]
+            else:
+                all_ok = False
+                if time_ok:
+                    counts[c] += 1
+        # the held sample: rejected channels replaced by their last accepted value
+        held = True
+        for c in (0, 1, 2, 4, 5):
+            if not ok[c] and not last_has[c] and needs_all[c]:
+                held = False
+        held_pw = False
+        if held:
+            for i in range(3):
+                h_acc[i] = ACC[k, i] if (ok[0] or not last_has[0]) else last_val[0, i]
+                h_gyr[i] = GYR[k, i] if (ok[1] or not last_has[1]) else last_val[1, i]
+                h_vel[i] = VEL[k, i] if (ok[4] or not last_has[4]) else last_val[4, i]
+            for i in range(4):
+                h_q[i] = Q[k, i] if (ok[5] or not last_has[5]) else last_val[5, i]
+            for i in range(n):
+                h_om[i] = OM[k, i] if (ok[2] or not last_has[2]) else last_val[2, i]
+            if has_pw and (ok[6] or last_has[6]):
+                held_pw = True
+                for i in range(n):
+                    h_pw[i] = PW[k, i] if ok[6] else last_val[6, i]
+            if not all_ok and not ok[5] and S[35] > 0.5 and last_has[1]:
+                # the attitude coasts on the gyro: q <- q_prev ⊗ exp(w dt)
+                dq_t = t_raw - S[36]
+                if 0.0 < dq_t <= 1.0:
+                    p0, p1, p2 = h_gyr[0] * dq_t, h_gyr[1] * dq_t, h_gyr[2] * dq_t
+                    ang = math.sqrt(p0 * p0 + p1 * p1 + p2 * p2)
+                    half = 0.5 * ang
+                    kk = math.sin(half) / ang if ang > 1e-12 else 0.5
+                    e0, e1, e2, e3 = math.cos(half), kk * p0, kk * p1, kk * p2
+                    a0, a1, a2, a3 = S[37], S[38], S[39], S[40]
+                    q0 = a0 * e0 - a1 * e1 - a2 * e2 - a3 * e3
+                    q1 = a0 * e1 + a1 * e0 + a2 * e3 - a3 * e2
+                    q2 = a0 * e2 - a1 * e3 + a2 * e0 + a3 * e1
+                    q3 = a0 * e3 + a1 * e2 - a2 * e1 + a3 * e0
+                    nq = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2 + q3 * q3)
+                    h_q[0], h_q[1], h_q[2], h_q[3] = q0 / nq, q1 / nq, q2 / nq, q3 / nq
+        if S[22] != S[22]:
+            S[22] = t
+        t0 = S[22]
+        # the sample's domain: rotors at a limit, the models outside their range (airspeed from the
+        # wind estimated so far)
+        hi = 0.0
+        lo = 0.0
+        om2 = 0.0
+        if held:
+            hi = abs(h_om[0])
+            lo = hi
+            for i in range(n):
+                a = abs(h_om[i])
+                om2 += a * a
+                if a > hi:
+                    hi = a
+                if a < lo:
+                    lo = a
+        # a rotor at its lowest speed is an allocation at its limit only in flight
+        saturated = hi >= fp[25] or (lo <= fp[26] and om2 >= fp[47])
+        model_valid = hi <= fp[27]
+        if model_valid and wind_mode and held:
+            vr2 = 0.0
+            for i in range(3):
+                d = h_vel[i] - WX[i]
+                vr2 += d * d
+            model_valid = vr2 <= fp[28] * fp[28]
+        in_domain = model_valid and not (saturated and fp[52] > 0.5)
+        # 1. wind and the model's aerodynamic wrench
+        nis_f = 0.0
+        nis_p = 0.0
+        S[25] += dt
+        reacquiring = t < S[43]
+        if wind_mode:
+            if held and ok[2] and ok[4] and ok[5]:
+                use_force = ok[0] and in_domain  # outside the domain the force says nothing of the air
+                use_power = ok[6] if has_pw else True
+                contact = S[21] > 0.5 and not reacquiring
+                # start-up and re-acquisition: every force sample is used, none gated out
+                gate = math.inf if (t - t0 < fp[24] or reacquiring) else fp[36]
+                wdt = S[25]
+                use_p = use_power and method != 1 and held_pw
+                use_f = use_force and method != 0 and not contact
+                if not held_pw:
+                    for i in range(n):
+                        h_pw[i] = 0.0
+                wind_prep(h_q, h_om, h_acc, mass, fp[29], h_pw, fp[30], fp[31], fp[32], R, fm, sig_p)
+                qw = fp[33] * (fp[34] if contact else 1.0)
+                wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, use_f, sig_p, sig_f,
+                              fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
+                              fp[44], fp[45], nit, wout)
+                if use_p:
+                    S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
+                S[20] = 1.0
+                for i in range(6):
+                    S[27 + i] = wout[3 + i]
+                S[26] = 1.0
+                nis_f = wout[0]
+                nis_p = S[19]
+                S[25] = 0.0
+            elif S[26] < 0.5:
+                for i in range(6):
+                    S[27 + i] = 0.0
+                S[26] = 1.0
+        has_aero = S[26] > 0.5
+        # 2. the external wrench
+        S[24] += dt
+        coasting = not held
+        for c in range(7):
+            if needs[c] and not ok[c]:
+                coasting = True
+        if not coasting:
+            span = S[24]
+            if S[24] > max_gap:
+                S[18] = 0.0
+                span = dt
+            started = S[18] > 0.5
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotmat9(h_q[0], h_q[1], h_q[2], h_q[3])
+            tm0 = 0.0
+            tm1 = 0.0
+            tm2 = 0.0
+            tm3 = 0.0
+            for i in range(n):
+                w2 = h_om[i] * h_om[i]
+                tm0 += w2 * A[0, i]
+                tm1 += w2 * A[1, i]
+                tm2 += w2 * A[2, i]
+                tm3 += w2 * A[3, i]
+            fBz = -tm0
+            wx, wy, wz = h_gyr[0], h_gyr[1], h_gyr[2]
+            Jw0 = wx * J[0, 0] + wy * J[0, 1] + wz * J[0, 2]
+            Jw1 = wx * J[1, 0] + wy * J[1, 1] + wz * J[1, 2]
+            Jw2 = wx * J[2, 0] + wy * J[2, 1] + wz * J[2, 2]
+            kf0 = r02 * fBz
+            kf1 = r12 * fBz
+            kf2 = r22 * fBz + mass * g
+            km0 = tm1 - (wy * Jw2 - wz * Jw1)
+            km1 = tm2 - (wz * Jw0 - wx * Jw2)
+            km2 = tm3 - (wx * Jw1 - wy * Jw0)
+            fa0 = fa1 = fa2 = 0.0
+            if has_aero:
+                fa0, fa1, fa2 = S[27], S[28], S[29]
+                kf0 += fa0
+                kf1 += fa1
+                kf2 += fa2
+                km0 += S[30]
+                km1 += S[31]
+                km2 += S[32]
+            kf = (kf0, kf1, kf2)
+            km = (km0, km1, km2)
+            Jw = (Jw0, Jw1, Jw2)
+            if kind == 0:
+                if started:
+                    for i in range(3):
+                        mv = mass * h_vel[i]
+                        u = (mv - S[6 + i]) / span - 0.5 * (kf[i] + S[12 + i])
+                        a_f = -math.expm1(-fp[13 + i] * span)
+                        S[i] += a_f * (u - S[i])
+            else:
+                b0 = mass * h_acc[0]
+                b1 = mass * h_acc[1]
+                b2 = mass * h_acc[2] - fBz
+                fa = (fa0, fa1, fa2)
+                u3 = (r00 * b0 + r01 * b1 + r02 * b2, r10 * b0 + r11 * b1 + r12 * b2,
+                      r20 * b0 + r21 * b1 + r22 * b2)
+                for i in range(3):
+                    u = u3[i] - fa[i]
+                    a_f = -math.expm1(-fp[13 + i] * span)
+                    S[i] += a_f * (u - S[i])
+            if started:
+                for i in range(3):
+                    if kind == 1:
+                        u = (Jw[i] - S[9 + i]) / span - km[i]
+                    else:
+                        u = (Jw[i] - S[9 + i]) / span - 0.5 * (km[i] + S[15 + i])
+                    a_m = -math.expm1(-fp[16 + i] * span)
+                    S[3 + i] += a_m * (u - S[3 + i])
+            for i in range(3):
+                S[6 + i] = mass * h_vel[i]
+                S[9 + i] = Jw[i]
+                S[12 + i] = kf[i]
+                S[15 + i] = km[i]
+            S[18] = 1.0
+            S[24] = 0.0
+        # 3. detectors on the remainder, never on a coasted or invalid estimate
+        valid = True
+        for c in range(7):
+            if needs_all[c] and not (last_has[c] and t - last_t[c] <= max_gap):
+                valid = False
+        # what the estimator integrated while invalid or outside the domain decays over 2/K
+        usable = valid and in_domain
+        if usable and not S[33] > 0.5:
+            S[34] = t + fp[10]
+        if wind_mode:
+            # the release rule: over the last 2/K the external force dropped by release_fraction
+            # of the contact force estimated then -> the contact has ended, the wind re-acquires
+            M = HIST.shape[0]
+            hlen, head = int(S[41]), int(S[42])
+            if hlen < M:
+                idx = (head + hlen) % M
+                hlen += 1
+            else:
+                idx = head
+                head = (head + 1) % M
+            for i in range(3):
+                HIST[idx, i] = S[i] + S[27 + i] if has_aero else S[i]
+                HIST[idx, 3 + i] = S[i]
+            HIST[idx, 6] = S[21]
+            S[41], S[42] = hlen, head
+            if S[21] > 0.5 and hlen > M - 1 and HIST[head, 6] > 0.5:
+                c2 = 0.0
+                d2 = 0.0
+                for i in range(3):
+                    c2 += HIST[head, 3 + i] * HIST[head, 3 + i]
+                    fe = S[i] + S[27 + i] if has_aero else S[i]
+                    d = fe - HIST[head, i] + HIST[head, 3 + i]
+                    d2 += d * d
+                if c2 > fp[48] and d2 <= fp[49] * c2:
+                    # the contact has ended: its estimate restarts from zero, the wind re-acquires
+                    S[43] = t + fp[50]
+                    for i in range(6):
+                        S[i] = 0.0
+                    for i in range(3):
+                        for j in range(3):
+                            WP[i, j] = 0.0
+                        WP[i, i] = fp[51] * fp[51]
+        armed = ((not has_aero or t - t0 >= fp[24]) and usable and not coasting and t >= S[34]
+                 and t >= S[43])
+        if held:
+            tm1 = 0.0
+            tm2 = 0.0
+            tm3 = 0.0
+            for i in range(n):
+                w2 = h_om[i] * h_om[i]
+                tm1 += w2 * A[1, i]
+                tm2 += w2 * A[2, i]
+                tm3 += w2 * A[3, i]
+        else:
+            tm1 = tm2 = tm3 = 0.0
+        for i in range(3):
+            e[i] = S[i]
+            e[3 + i] = S[3 + i]
+        if not wind_mode:
+            d0, d1, d2_ = tm1 - S[3], tm2 - S[4], tm3 - S[5]
+            s_stat = math.sqrt(d0 * d0 + d1 * d1 + d2_ * d2_)
+            d2 = 0.0
+            for i in range(6):
+                acc_i = 0.0
+                for j in range(6):
+                    acc_i += info[i, j] * e[j]
+                d2 += e[i] * acc_i
+            c_flag = armed and d2 > fp[19]
+            n_flag = False
+            p_flag = False
+            fused = c_flag
+        else:
+            s_stat = math.sqrt(S[3] * S[3] + S[4] * S[4] + S[5] * S[5])
+            d2 = 0.0
+            for i in range(6):
+                am = S[27 + i]
+                d2 += e[i] * e[i] / (var0[i] + fp[20] * am * am)
+            c_flag = armed and d2 > fp[19]
+            n_flag = armed and nis_f > fp[22]
+            p_flag = armed and power_test and nis_p > fp[23]
+            fused = c_flag or n_flag or p_flag
+        for i in range(3):
+            out[15 + i, k] = S[i]
+            out[18 + i, k] = S[3 + i]
+            if has_aero:
+                out[i, k] = S[i] + S[27 + i]
+                out[3 + i, k] = S[3 + i] + S[30 + i]
+                out[9 + i, k] = S[27 + i]
+                out[12 + i, k] = S[30 + i]
+            else:
+                out[i, k] = S[i]
+                out[3 + i, k] = S[3 + i]
+                out[9 + i, k] = 0.0
+                out[12 + i, k] = 0.0
+            out[6 + i, k] = WX[i]
+        out[21, k] = valid
+        out[22, k] = coasting
+        out[23, k] = fused
+        out[24, k] = s_stat
+        out[25, k] = armed and s_stat > fp[21]
+        out[26, k] = d2
+        out[27, k] = c_flag
+        out[28, k] = nis_f
+        out[29, k] = n_flag
+        out[30, k] = nis_p
+        out[31, k] = p_flag
+        out[32, k] = saturated
+        out[33, k] = model_valid
+        # the contact part in the body frame (for the localisation pass)
+        if held:
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotmat9(h_q[0], h_q[1], h_q[2], h_q[3])
+        else:
+            r00, r01, r02, r10, r11, r12, r20, r21, r22 = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+        out[34, k] = r00 * S[0] + r10 * S[1] + r20 * S[2]
+        out[35, k] = r01 * S[0] + r11 * S[1] + r21 * S[2]
+        out[36, k] = r02 * S[0] + r12 * S[1] + r22 * S[2]
+        out[37, k] = dt
+        # carried to the next sample
+        if in_domain:  # outside it, what the detectors said last holds for the wind filter
+            S[21] = 1.0 if fused else 0.0
+        S[23] = t
+        S[33] = 1.0 if usable else 0.0
+        S[35] = 1.0
+        S[36] = t_raw
+        if held:
+            for i in range(4):
+                S[37 + i] = h_q[i]
+        else:
+            for i in range(4):
+                S[37 + i] = Q[k, i]
+        counts[8] += coasting
+        counts[9] += not valid
+        counts[10] += saturated
+        counts[11] += not model_valid

@@ -24,6 +24,11 @@ Each stage is a pure function of (state, inputs, parameters) -- :func:`estimator
 :meth:`WindEstimator.step`, :func:`detect` -- except the particle filter, whose particle cloud
 the observer owns. :class:`ObserverState` holds everything carried from one sample to the next.
 
+:meth:`Observer.run` runs the same chain over a block of samples in one compiled call
+(:func:`aerowrench.kernels.observer_run`, its parameters derived from this observer's fields; the
+particle filter runs after it on its outputs, which it does not feed back), for long logs; ``step``
+is the readable reference, and tests/test_observer_compiled.py checks that both agree to 1e-9.
+
 Conventions: SI units, world NED, body FRD, quaternions (w, x, y, z) body to world.
 """
 
@@ -133,6 +138,18 @@ class ValiditySection(_M):
     growing). When a channel the observer uses has had no accepted sample for ``max_gap`` the
     estimate is marked invalid; the detectors neither fire nor latch on coasted or invalid
     estimates, nor for ``rearm_time`` after the estimate is valid again.
+
+    Two more per-sample flags disarm the detectors (also for ``rearm_time`` after they clear)
+    without dropping anything; the wind filter does not learn from the force meanwhile, and the
+    contact flag it is gated by holds its last value:
+
+    - **saturated** (disarms where ``saturation_disarms``): a rotor within ``saturation_margin`` ×
+      omega_max of its upper limit, or, in flight (rotor thrust at least half the weight), of its
+      lower limit: the vehicle cannot follow its commands, and
+      a thrust taken from commands (not measured speeds) is wrong;
+    - **model not valid**: a rotor speed above the vehicle's omega_max (the thrust model is
+      extrapolated) or, with an aerodynamic model, an estimated airspeed beyond the fastest condition
+      it was fitted on by more than ``airspeed_margin`` (a fraction).
     """
 
     max_acc: float = Field(160.0, gt=0, description="m/s²: |a| above it is not a reading (16 g full scale)")
@@ -150,6 +167,14 @@ class ValiditySection(_M):
     rearm_time: float | None = Field(None, ge=0, le=60, description="s after the estimate is valid "
                                      "again before a detector may fire; None: 2/K (the estimator's "
                                      "recovery)")
+    saturation_margin: float = Field(0.02, ge=0, lt=0.5, description="fraction of omega_max: a rotor "
+                                     "this close to a speed limit is saturated")
+    airspeed_margin: float = Field(0.25, ge=0, le=10, description="fraction: estimated airspeeds up to "
+                                   "(1 + this) × the aerodynamic model's fitted range are in its domain")
+    saturation_disarms: bool | None = Field(None, description="saturated samples switch the detectors off; "
+                                            "None: where the rotor speeds come from motor commands (PX4 "
+                                            "actuator outputs, command/PWM/thrust-setpoint columns), not "
+                                            "where they are measured (simulations, ESC rpm)")
 
 
 class ObserverConfig(_M):
@@ -383,6 +408,9 @@ class Estimate:
     valid : bool, every channel the observer uses had an accepted sample within the validity gap
     coasting : bool, the wrench estimate was held over this sample (a channel it reads was dropped)
     dropped : the channels of this sample the validity layer rejected
+    saturated : bool, a rotor at a speed limit (:class:`ValiditySection`)
+    model_valid : bool, the rotor speeds and the estimated airspeed lie where the vehicle's and the
+        aerodynamic model hold (:class:`ValiditySection`)
     """
 
     t: float
@@ -400,11 +428,14 @@ class Estimate:
     valid: bool = True
     coasting: bool = False
     dropped: tuple[str, ...] = ()
+    saturated: bool = False
+    model_valid: bool = True
 
     def values(self) -> dict[str, object]:
         """Schema base name → value (vectors as arrays): what a recorder writes."""
         out: dict[str, object] = {"est_f_ext_W": self.f_ext_W, "est_m_ext_B": self.m_ext_B,
-                                  "est_valid": self.valid}
+                                  "est_valid": self.valid, "est_saturated": self.saturated,
+                                  "est_model_valid": self.model_valid}
         if self.wind_W is not None:
             out.update(est_wind_W=self.wind_W, est_f_aero_W=self.f_aero_W, est_m_aero_B=self.m_aero_B,
                        est_f_contact_W=self.f_contact_W, est_m_contact_B=self.m_contact_B)
@@ -429,15 +460,21 @@ class ObserverState(NamedTuple):
     ----------
     wrench : EstimatorState
     wind : WindState or None
-    contact : bool, the fused flag of the previous sample (gates the wind filter's force update)
+    contact : bool, the fused flag of the previous sample, held over samples outside the domain
+        (saturated or out of the model's range): it gates the wind filter's force update
     t0 : float or None, time of the first sample (s): the start-up (arming) clock
     t_prev : float or None, time of the previous sample with a usable clock (s)
     last : dict, channel -> (t, value) of its last accepted sample
     pending, wind_pending : float, s coasted by the wrench estimator / wind filter since their
         last update (the next update spans them)
     aero : the aerodynamic wrench of the last wind update (held while the wind filter coasts)
-    valid : bool, the previous estimate was valid
-    rearm_until : float, s: no detector fires before (recovery after an invalid stretch)
+    valid : bool, the previous estimate was valid, not saturated and in the model's domain
+    rearm_until : float, s: no detector fires before (recovery after an invalid, saturated or
+        out-of-model stretch)
+    history : tuple of (f_ext_W, f_contact_W, contact) of the last ``2/K`` of samples (wind mode):
+        the release rule's memory
+    reacquire_until : float, s: the wind filter re-acquires from the force until then (after a
+        release), the detectors off
     """
 
     wrench: EstimatorState
@@ -451,6 +488,8 @@ class ObserverState(NamedTuple):
     aero: tuple | None = None
     valid: bool = True
     rearm_until: float = -math.inf
+    history: tuple = ()
+    reacquire_until: float = -math.inf
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -561,10 +600,14 @@ class Observer:
         Replaces ``config.wind.model`` (which must still say which wind settings apply).
     hull : Hull, optional
         Replaces ``config.localisation.hull`` (e.g. a MuJoCo plant's own collision hull).
+    commanded_rotors : bool
+        The rotor speeds are derived from motor commands, not measured: saturation then disarms the
+        detectors (unless ``config.validity.saturation_disarms`` says otherwise).
     """
 
     def __init__(self, config: ObserverConfig, vehicle: VehicleParams, *, dt: float | None = None,
-                 sensors: SensorParams | None = None, noise_covariance=None, aero_model=None, hull=None):
+                 sensors: SensorParams | None = None, noise_covariance=None, aero_model=None, hull=None,
+                 commanded_rotors: bool = False):
         from .contact.detection import Chi2Detector, calibrate_noise
 
         self.config = config
@@ -605,6 +648,20 @@ class Observer:
             ptest, arm_time = wp.power_test, wp.arm_time
         vcfg = config.validity
         self._omega_max = vcfg.max_omega or 2.0 * vehicle.omega_max
+        m = vcfg.saturation_margin * vehicle.omega_max
+        self._sat_hi, self._sat_lo = vehicle.omega_max - m, vehicle.omega_min + m
+        self._model_omega_max = vehicle.omega_max + m
+        self._flying_omega2 = 0.5 * vehicle.mass * vehicle.g / vehicle.k_f
+        self._saturation_disarms = (bool(commanded_rotors) if vcfg.saturation_disarms is None
+                                    else vcfg.saturation_disarms)
+        self._airspeed_max = (math.inf if self.wind_estimator is None else
+                              self.wind_estimator.model.airspeed_max * (1.0 + vcfg.airspeed_margin))
+        # the release rule's window: the estimator's settling time 2/K, in samples
+        self._release_n = max(1, round(2.0 / min(self.gains.k_f) / self.dt))
+        if self.wind_estimator is not None:
+            wp = self.wind_estimator.params
+            self._release_floor2 = wp.min_contact_force**2
+            self._release_keep2 = (1.0 - wp.release_fraction) ** 2
         self._needs = ESTIMATOR_CHANNELS[config.estimator]
         self._needs_all = tuple(dict.fromkeys(self._needs + (WIND_CHANNELS if config.wind else ())))
         self._rearm_time = (vcfg.rearm_time if vcfg.rearm_time is not None
@@ -655,6 +712,8 @@ class Observer:
         self.dropped = {ch: 0 for ch in (*CHANNELS, "time")}
         self.coasted_samples = 0
         self.invalid_samples = 0
+        self.saturated_samples = 0
+        self.model_invalid_samples = 0
         self.held_measurement = None
         if self.localiser is not None:
             self.localiser.reset()
@@ -681,13 +740,22 @@ class Observer:
         held = self._held(meas, ok, last)
         t0 = t if st.t0 is None else st.t0
         we = self.wind_estimator
-        # 1. wind and the model's aerodynamic wrench (the filter only predicts over dropped samples)
+        # the sample's domain: rotors at a limit, the models outside their range (airspeed from the
+        # wind estimated so far)
+        om = held.omega if held is not None else np.zeros(self.vehicle.n_rotors)
+        saturated, model_valid = self._domain(om, held, None if st.wind is None else st.wind.x)
+        in_domain = model_valid and not (saturated and self._saturation_disarms)
+        # 1. wind and the model's aerodynamic wrench (the filter only predicts over dropped samples;
+        #    outside the domain the force says nothing about the air)
         aero = st.aero
         wind_state, nis_f, nis_p, wind_W, wind_pending = st.wind, 0.0, 0.0, None, st.wind_pending + dt
+        reacquiring = t < st.reacquire_until
         if we is not None:
             if held is not None and all(ok.get(ch, False) for ch in WIND_CHANNELS):
-                wind_state, wo = we.step(st.wind, held, wind_pending, st.contact,
-                                         use_force=ok.get("acc", False), use_power=ok.get("power", True))
+                wind_state, wo = we.step(st.wind, held, wind_pending, st.contact and not reacquiring,
+                                         use_force=ok.get("acc", False) and in_domain,
+                                         use_power=ok.get("power", True),
+                                         converging=t - t0 < self._det.arm_time or reacquiring)
                 aero, nis_f, nis_p, wind_pending = (wo.f_aero_W, wo.m_aero_B), wo.nis_force, \
                     wind_state.nis_power_avg, 0.0
             elif aero is None:
@@ -710,29 +778,78 @@ class Observer:
         f_ext, m_ext = (f_c, m_c) if aero is None else (f_c + aero[0], m_c + aero[1])
         # 3. detectors on the remainder, never on a coasted or invalid estimate
         valid = all(ch in last and t - last[ch][0] <= vc.max_gap for ch in self._needs_all)
+        # what the estimator integrated while invalid or outside the domain decays over 2/K
+        usable = valid and in_domain
         rearm_until = st.rearm_until
-        if valid and not st.valid:
+        if usable and not st.valid:
             rearm_until = t + self._rearm_time
-        armed = (aero is None or t - t0 >= self._det.arm_time) and valid and not coasting and t >= rearm_until
-        om = held.omega if held is not None else np.zeros(self.vehicle.n_rotors)
+        history, reacquire_until = st.history, st.reacquire_until
+        if we is not None:
+            history, release = self._release(history, f_ext, f_c, st.contact)
+            if release:
+                # the contact has ended: its estimate restarts from zero (instead of decaying over
+                # 1/K) and the wind filter re-acquires, from the force, what changed meanwhile
+                reacquire_until = t + we.params.reacquire_time
+                wind_state = wind_state._replace(P=np.eye(3) * we.params.sigma_p0**2)
+                wrench = wrench._replace(f_W=np.zeros(3), m_B=np.zeros(3))
+                f_c, m_c = wrench.f_W, wrench.m_B
+                f_ext, m_ext = aero[0].copy(), aero[1].copy()
+        armed = ((aero is None or t - t0 >= self._det.arm_time) and usable and not coasting
+                 and t >= rearm_until and t >= reacquire_until)
         _, m_rotor = rotor_wrench(om, self.vehicle)
         dets, contact = detect(self._det, f_c, m_c, m_rotor, aero if we is not None else None, nis_f, nis_p,
                                armed)
+        # outside the domain the detectors are off, but for the wind filter what they said last holds
+        # (otherwise a contact that saturates the rotors would be learnt as wind)
+        gate = contact if in_domain else st.contact
         # 4. the contact point, from the contact part in the body frame
         c_pt = c_std = None
         if self.localiser is not None:
             R = quat_to_rotmat(held.q_WB if held is not None else np.array([1.0, 0.0, 0.0, 0.0]))
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
-        self.state = ObserverState(wrench, wind_state, contact, t0, t, last, pending, wind_pending, aero,
-                                   valid, rearm_until)
+        self.state = ObserverState(wrench, wind_state, gate, t0, t, last, pending, wind_pending, aero,
+                                   usable, rearm_until, history, reacquire_until)
         self.held_measurement = held if held is not None else meas
         if not valid:
             self.invalid_samples += 1
         self.coasted_samples += coasting
+        self.saturated_samples += saturated
+        self.model_invalid_samples += not model_valid
         return Estimate(t, f_ext, m_ext, wind_W,
                         None if we is None else aero[0], None if we is None else aero[1],
                         f_c, m_c, dets, contact, c_pt, c_std, valid, coasting,
-                        tuple(ch for ch, g in ok.items() if not g))
+                        tuple(ch for ch, g in ok.items() if not g), saturated, model_valid)
+
+    def _release(self, history: tuple, f_ext, f_c, contact: bool) -> tuple[tuple, bool]:
+        """The release rule (wind mode): the history with this sample, and whether a flagged contact
+        has ended: flagged throughout the last ``2/K``, over which the external force dropped by at
+        least ``release_fraction`` of the contact force estimated at its start (a contact ends in a
+        step; wind changes slowly)."""
+        n = self._release_n
+        history = (history + ((f_ext, f_c, contact),))[-(n + 1):]
+        if not contact or len(history) <= n:
+            return history, False
+        if not all(h[2] for h in history):  # flagged throughout the window, not a flicker
+            return history, False
+        f_old, c_old, _ = history[0]
+        c2 = float(c_old @ c_old)
+        if c2 <= self._release_floor2:
+            return history, False
+        d = f_ext - f_old + c_old  # what the drop leaves of the old contact force
+        return history, float(d @ d) <= self._release_keep2 * c2
+
+    def _domain(self, omega, held: Measurement | None, wind_W) -> tuple[bool, bool]:
+        """(saturated, model_valid) of one sample's accepted rotor speeds and estimated airspeed."""
+        om = np.abs(np.asarray(omega, dtype=float))
+        hi, lo = float(om.max()), float(om.min())
+        # a rotor at its lowest speed is an allocation at its limit only in flight (the rotors carry
+        # half the weight or more); on the ground the rotors idle unevenly
+        saturated = hi >= self._sat_hi or (lo <= self._sat_lo and float(om @ om) >= self._flying_omega2)
+        model_valid = hi <= self._model_omega_max
+        if model_valid and wind_W is not None and held is not None and held.v_W is not None:
+            v_r = np.asarray(held.v_W, dtype=float) - wind_W
+            model_valid = float(v_r @ v_r) <= self._airspeed_max ** 2
+        return saturated, model_valid
 
     def _held(self, meas: Measurement, ok: dict, last: dict) -> Measurement | None:
         """The sample with each rejected channel replaced by its last accepted value (zero-order hold,
@@ -766,4 +883,184 @@ class Observer:
     def stats(self) -> dict:
         """Counts since the last reset (JSON-ready): dropped samples per channel, coasted, invalid."""
         return {"dropped_samples": dict(self.dropped), "coasted_samples": int(self.coasted_samples),
-                "invalid_samples": int(self.invalid_samples)}
+                "invalid_samples": int(self.invalid_samples),
+                "saturated_samples": int(self.saturated_samples),
+                "model_invalid_samples": int(self.model_invalid_samples)}
+
+    # ------------------------------------------------------------------------ compiled blocks
+    #: the measurement arrays :meth:`run` reads (``power`` optional)
+    RUN_INPUTS = ("t", "dt", "acc_B", "gyro_B", "omega", "p_W", "v_W", "q_WB", "power")
+
+    @property
+    def compiled_reason(self) -> str | None:
+        """Why :meth:`run` takes the Python path (:meth:`step` sample by sample); None: it runs compiled."""
+        we = self.wind_estimator
+        if we is not None and we.params.method == "mlp":
+            return "the wind method 'mlp' (a neural network) is evaluated in Python"
+        return None
+
+    def _kernel_config(self) -> dict:
+        """The compiled chain's parameters, derived from this observer's own fields (one configuration)."""
+        from .kernels import OBS_CHANNELS, OBS_FPARAMS
+
+        vc, dm, veh, we = self.config.validity, self._det, self.vehicle, self.wind_estimator
+        fp = dict(max_acc=vc.max_acc, max_acc_step=vc.max_acc_step, max_gyro=vc.max_gyro,
+                  max_gyro_step=vc.max_gyro_step, max_speed=vc.max_speed, max_position=vc.max_position,
+                  omega_limit=self._omega_max, max_power=vc.max_power, quat_norm_tol=vc.quat_norm_tol,
+                  max_gap=vc.max_gap, rearm_time=self._rearm_time, mass=veh.mass, g=veh.g,
+                  chi2_threshold=dm.chi2_threshold, rel2=dm.rel2, seed_threshold=dm.seed_threshold,
+                  nis_gate=dm.nis_gate, power_gate=dm.power_gate, arm_time=dm.arm_time,
+                  sat_hi=self._sat_hi, sat_lo=self._sat_lo, model_omega_max=self._model_omega_max,
+                  airspeed_max=self._airspeed_max, flying_omega2=self._flying_omega2,
+                  saturation_disarms=float(self._saturation_disarms))
+        for i, a in enumerate("xyz"):
+            fp[f"k_f_{a}"], fp[f"k_m_{a}"] = self.gains.k_f[i], self.gains.k_m[i]
+        n = veh.n_rotors
+        sig_f, rpos, method = np.zeros(3), np.zeros((n, 3)), 0
+        if we is not None:
+            wp, mo, sp = we.params, we.model, we._sensors
+            method = ("power", "force", "fusion").index(wp.method)
+            fp.update(veh_k_f=we.vehicle.k_f, power_noise_rel=sp.power_noise_rel,
+                      power_noise_abs=sp.power_noise_abs, power_model_W=wp.power_model_W, q_wind=wp.q_wind,
+                      q_contact_factor=wp.q_contact_factor, model_rel_force=wp.model_rel_force,
+                      gate_f=we.gate if wp.method == "fusion" else math.inf, aero_k_f=mo.k_f, rho=mo.rho,
+                      rotor_area=mo.rotor_area, d_xy=mo.d_xy, d_z=mo.d_z, cd_area=mo.cd_area,
+                      k_inflow=mo.k_inflow, eta=mo.eta, p_idle=mo.p_idle, power_window=wp.power_window,
+                      release_floor2=self._release_floor2, release_keep2=self._release_keep2,
+                      reacquire_time=wp.reacquire_time, sigma_p0=wp.sigma_p0)
+            sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
+        from .aero.model import INFLOW_NEWTON
+
+        return {"kind": ("momentum", "acceleration", "hybrid").index(self.config.estimator),
+                "wind_mode": we is not None, "method": method, "power_test": bool(dm.power_test),
+                "needs": np.array([c in self._needs for c in OBS_CHANNELS]),
+                "needs_all": np.array([c in self._needs_all for c in OBS_CHANNELS]),
+                "fp": np.array([float(fp.get(k, 0.0)) for k in OBS_FPARAMS]),
+                "J": np.ascontiguousarray(veh.J, float),
+                "A": np.ascontiguousarray(veh.allocation_matrix, float),
+                "info": np.ascontiguousarray(dm.chi2_info, float), "var0": np.asarray(dm.var0, float),
+                "sig_f": sig_f, "rpos": np.ascontiguousarray(rpos, float), "nit": INFLOW_NEWTON}
+
+    def _kernel_state(self) -> dict:
+        """The compiled chain's state, fresh after :meth:`reset` (kept between :meth:`run` calls)."""
+        from .kernels import OBS_STATE, OBS_STATE_SIZE
+
+        ks = getattr(self, "_run_state", None)
+        if ks is not None and ks["owner"] is self.dropped:
+            return ks
+        if self.state.t0 is not None:
+            raise ParameterError("Observer.run", "the observer has taken samples through step(): "
+                                 "call reset() first (run and step keep separate states)")
+        we = self.wind_estimator
+        S = np.zeros(OBS_STATE_SIZE)
+        S[OBS_STATE["t0"]] = S[OBS_STATE["t_prev"]] = math.nan
+        S[OBS_STATE["valid"]] = 1.0
+        S[OBS_STATE["rearm_until"]] = S[OBS_STATE["reacquire_until"]] = -math.inf
+        ws = None if we is None else we.initial_state()
+        S[OBS_STATE["nis_power_avg"]] = 0.0 if ws is None else ws.nis_power_avg
+        ks = {"owner": self.dropped, "S": S,
+              "WX": np.zeros(3) if ws is None else np.array(ws.x, float),
+              "WP": np.eye(3) if ws is None else np.array(ws.P, float),
+              "last_has": np.zeros(7, bool), "last_t": np.zeros(7),
+              "last_val": np.zeros((7, max(4, self.vehicle.n_rotors))),
+              "HIST": np.zeros((1 if we is None else self._release_n + 1, 7))}
+        self._run_state = ks
+        return ks
+
+    def run(self, arrays, compiled: bool = True) -> dict[str, np.ndarray]:
+        """A block of ``N`` samples through the chain in one call: the same outputs as :meth:`step`.
+
+        Parameters
+        ----------
+        arrays : mapping
+            ``t`` (N,) s, ``dt`` (N,) s (each sample's step, as given to :meth:`step`), ``acc_B``,
+            ``gyro_B`` (N, 3) body FRD (m/s², rad/s), ``omega`` (N, n) rad/s, ``p_W``, ``v_W``
+            (N, 3) world NED (m, m/s), ``q_WB`` (N, 4) (w, x, y, z), ``power`` (N, n) W or absent.
+        compiled : bool
+            Run the compiled chain (:func:`aerowrench.kernels.observer_run`); False, or where
+            :attr:`compiled_reason` says why not: :meth:`step` sample by sample.
+
+        Returns
+        -------
+        dict
+            :attr:`columns` → (N,) arrays (flags as bool). Consecutive calls continue one another
+            (a long log in blocks gives the blocks of one call); :meth:`reset` starts afresh. The
+            compiled chain keeps its own state: after :meth:`step`, :meth:`reset` before :meth:`run`.
+            The dropped-sample counts (:meth:`stats`) add up over both.
+        """
+        a = {k: (None if arrays.get(k) is None else np.ascontiguousarray(arrays[k], dtype=float))
+             for k in self.RUN_INPUTS}
+        N = 0 if a["t"] is None else len(a["t"])
+        n = self.vehicle.n_rotors
+        shapes = {"t": (N,), "dt": (N,), "acc_B": (N, 3), "gyro_B": (N, 3), "omega": (N, n), "p_W": (N, 3),
+                  "v_W": (N, 3), "q_WB": (N, 4), "power": (N, n)}
+        for k, shape in shapes.items():
+            if (a[k] is None and k != "power") or (a[k] is not None and a[k].shape != shape):
+                got = "missing" if a[k] is None else f"shape {a[k].shape}"
+                raise ParameterError(f"Observer.run.{k}", f"expected shape {shape}, got {got}")
+        if not compiled or self.compiled_reason is not None:
+            return self._run_steps(a, N)
+        from .kernels import OBS_CHANNELS, OBS_OUT, OBS_OUT_SIZE, observer_run
+
+        kc, ks = self._kernel_config(), self._kernel_state()
+        has_pw = a["power"] is not None
+        out = np.empty((OBS_OUT_SIZE, N))  # one contiguous row per quantity
+        counts = np.zeros(12, np.int64)
+        observer_run(a["t"], a["dt"], a["acc_B"], a["gyro_B"], a["omega"], a["p_W"], a["v_W"], a["q_WB"],
+                     a["power"] if has_pw else np.zeros((0, n)), has_pw, kc["kind"], kc["wind_mode"],
+                     kc["method"], kc["power_test"], kc["needs"], kc["needs_all"], kc["fp"], kc["J"], kc["A"],
+                     kc["info"], kc["var0"], kc["sig_f"], kc["rpos"], kc["nit"], ks["S"], ks["WX"], ks["WP"],
+                     ks["last_has"], ks["last_t"], ks["last_val"], ks["HIST"], counts, out)
+        for i, ch in enumerate(OBS_CHANNELS):
+            self.dropped[ch] += int(counts[i])
+        self.dropped["time"] += int(counts[7])
+        self.coasted_samples += int(counts[8])
+        self.invalid_samples += int(counts[9])
+        self.saturated_samples += int(counts[10])
+        self.model_invalid_samples += int(counts[11])
+        dm, res = self._det, {}
+        vec = ("f_ext_W", "m_ext_B", "wind_W", "f_aero_W", "m_aero_B", "f_contact_W", "m_contact_B")
+        for base in vec:
+            for j, c in enumerate("xyz"):
+                res[f"est_{base}_{c}"] = out[OBS_OUT[base] + j]
+        for base in ("valid", "saturated", "model_valid"):
+            res[f"est_{base}"] = out[OBS_OUT[base]] > 0.5
+        contact = out[OBS_OUT["contact"]] > 0.5
+        thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate,
+               "power": dm.power_gate}
+        for d in self.detector_names:
+            if d == "contact":
+                res["det_contact_stat"], res["det_contact_flag"] = contact.astype(float), contact
+                res["det_contact_threshold"] = np.full(N, 0.5)
+                continue
+            res[f"det_{d}_stat"] = out[OBS_OUT[f"{d}_stat"]]
+            res[f"det_{d}_threshold"] = np.full(N, float(thr[d]))
+            res[f"det_{d}_flag"] = out[OBS_OUT[f"{d}_flag"]] > 0.5
+        if self.localiser is not None:
+            # the particle filter only consumes the chain's outputs (nothing feeds back): a pass after
+            fB = out[OBS_OUT["f_contact_B"]:OBS_OUT["f_contact_B"] + 3].T
+            mc = out[OBS_OUT["m_contact_B"]:OBS_OUT["m_contact_B"] + 3].T
+            dts = out[OBS_OUT["dt"]]
+            cp, cs = np.full((N, 3), np.nan), np.full((N, 3), np.nan)
+            for k in range(N):
+                cp[k], cs[k] = self.localiser.step(fB[k], mc[k], bool(contact[k]), float(dts[k]))
+            for j, c in enumerate("xyz"):
+                res[f"est_contact_point_B_{c}"], res[f"est_contact_point_std_B_{c}"] = cp[:, j], cs[:, j]
+        return {c: res[c] for c in self.columns}
+
+    def _run_steps(self, a: dict, N: int) -> dict[str, np.ndarray]:
+        """:meth:`run` through :meth:`step`, sample by sample (the reference, and the MLP's path)."""
+        cols = self.columns
+        out = np.empty((N, len(cols)))
+        pw = a["power"]
+        for k in range(N):
+            m = Measurement(float(a["t"][k]), a["acc_B"][k], a["gyro_B"][k], a["omega"][k], a["p_W"][k],
+                            a["v_W"][k], a["q_WB"][k], None if pw is None else pw[k])
+            row = self.step(m, float(a["dt"][k])).row()
+            out[k] = [row[c] for c in cols]
+        return {c: (out[:, i] > 0.5 if c.endswith("_flag") or c in _BOOL_COLUMNS else out[:, i])
+                for i, c in enumerate(cols)}
+
+
+#: the ``est_*`` columns that are flags
+_BOOL_COLUMNS = ("est_valid", "est_saturated", "est_model_valid")

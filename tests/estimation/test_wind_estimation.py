@@ -194,3 +194,59 @@ def test_small_sweep_detects_every_contact_of_1N_or_more(tmp_path):
     d = res.summary["detectors"]["contact"]
     assert d["contacts"] == 6 and d["detected_within_window"] == 6
     assert math.isfinite(res.summary["contact_free_hours"]) and res.summary["contact_free_hours"] > 0
+
+
+# ----------------------------------------------------------------- start-up and release rules
+def _wind_hover(wind, dist=(), duration=6.0, seed=4, **wind_kw):
+    from aerowrench.control import ControllerGains
+    from aerowrench.control.trajectories import Hover
+    from aerowrench.observer import ObserverConfig
+    from aerowrench.sensors import REALISTIC
+    from aerowrench.sim import SimConfig, simulate
+    from aerowrench.vehicle import get_preset
+
+    gains = ControllerGains(kp=(4.0, 4.0, 4.0), kv=(5.0, 5.0, 8.0), kR=(400.0, 400.0, 100.0),
+                            kw=(40.0, 40.0, 20.0))
+    cfg = SimConfig(duration=duration, observer=ObserverConfig(k_f=5.0, wind={"model": "seed", **wind_kw}),
+                    controller_gains=gains, sensors=REALISTIC, seed=seed)
+    return simulate(get_preset("seed"), Hover((0.0, 0.0, -1.0)), list(dist), cfg, wind=wind).log
+
+
+def test_strong_wind_from_the_start_is_acquired_not_taken_for_contact():
+    """12 m/s of steady wind from t = 0, the filter starting from calm air: the force is not gated
+    while the filter converges (before arm_time), so the wind is acquired -- error 0.20 m/s at the
+    1.5 s arm time, at most 0.43 m/s afterwards (measured) -- and nothing is flagged. Gating from the
+    start, the 12 m/s error itself was taken for a contact: 16.7 m/s of error and a flag latched
+    from 1.5 s to the end."""
+    from aerowrench.aero.wind import ConstantWind
+
+    L = _wind_hover(ConstantWind(12.0, 4.0))
+    t = L.t.to_numpy()
+    err = np.linalg.norm(L[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy()
+                         - L[["true_wind_W_x", "true_wind_W_y", "true_wind_W_z"]].to_numpy(), axis=1)
+    assert err[np.searchsorted(t, 1.5)] < 0.3
+    assert err[t > 3.0].max() < 0.6
+    assert not L.det_contact_flag.any()
+
+
+@pytest.mark.parametrize("seed", [1, 2, 3])
+def test_contact_flag_drops_promptly_although_the_wind_changed_during_the_contact(seed):
+    """A 2 N push (4-7 s) while the wind rises from 8 to 10 m/s (5-6 s): the wind is held during the
+    contact, so when the push ends the stale wind would keep the remainder up. The release rule sees
+    the step drop of the external force, restarts the contact estimate and re-acquires the wind: the
+    flag is down 0.15-0.17 s after the push ends (measured), against 0.46-0.51 s without the rule."""
+    from aerowrench.aero.wind import WindSteps
+    from aerowrench.plant.disturbances import Box, PointForce
+
+    ts = np.r_[0.0, np.linspace(5.0, 6.0, 11)]
+    wind = WindSteps(ts, [[8.0, 0.0, 0.0]] + [[8.0 + 0.2 * k, 0.0, 0.0] for k in range(11)])
+    push = PointForce((0.0, 2.0, 0.0), (0.0, 0.0, 0.0), Box(4.0, 7.0), kind="contact")
+    out = {}
+    for frac in (0.5, 0.999999):  # the default, and the rule as good as off
+        L = _wind_hover(wind, [push], duration=8.5, seed=seed, release_fraction=frac)
+        t, f = L.t.to_numpy(), L.det_contact_flag.to_numpy()
+        assert f[(t > 4.1) & (t < 7.0)].all(), "held through the contact"
+        assert not f[t < 4.0].any()
+        out[frac] = t[f & (t >= 7.0)].max() - 7.0
+    assert out[0.5] < 0.25
+    assert out[0.999999] > 0.4

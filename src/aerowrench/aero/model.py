@@ -41,7 +41,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import LogError, ParameterError
+from ..errors import AerowrenchError, LogError, ParameterError
 
 __all__ = ["MLPAirspeed", "EstimatorAeroModel", "FORMAT", "INFLOW_NEWTON"]
 
@@ -157,6 +157,17 @@ class EstimatorAeroModel:
         object.__setattr__(self, "rotor_positions", P)
 
     # ------------------------------------------------------------------ physics
+    @property
+    def airspeed_max(self) -> float:
+        """Largest airspeed (m/s) of the conditions the model was fitted on (inf where not stated):
+        beyond it the model extrapolates, and the observer marks its estimates "model not valid"."""
+        v = self.report.get("airspeed_max_m_s") if isinstance(self.report, dict) else None
+        try:
+            v = float(v)
+        except (TypeError, ValueError):
+            return float("inf")
+        return v if v > 0 and np.isfinite(v) else float("inf")
+
     @property
     def n_rotors(self) -> int:
         """Number of rotors."""
@@ -335,6 +346,18 @@ class EstimatorAeroModel:
         The archive's sizes are checked before anything is decompressed (at most
         :data:`MAX_MODEL_BYTES` in all), and every value before the model is used.
         """
+        try:
+            if not Path(path).is_file():  # missing, a folder, or a FIFO (which would block)
+                raise LogError(f"{path}: no such file (an aerodynamic model is a .npz file)")
+            return cls._load(path)
+        except AerowrenchError:
+            raise
+        except Exception as e:  # zlib.error, EOFError, RecursionError, ...: a damaged archive
+            raise LogError(f"{path}: damaged aerodynamic model ({type(e).__name__}: "
+                           f"{str(e)[:200]})") from None
+
+    @classmethod
+    def _load(cls, path: str | Path) -> EstimatorAeroModel:
         import zipfile
 
         try:

@@ -506,6 +506,8 @@ def fit_aero(
         "force_residual_rms_N": [float(x) for x in np.sqrt(np.mean(f_res**2, axis=0))],
         "power_residual_rms_W": float(np.sqrt(np.mean(p_res**2))),
         "plant_aero_preset": meta.get("plant_aero_preset"),
+        # the model is valid where it was fitted: the observer flags airspeeds beyond this
+        "airspeed_max_m_s": float(np.linalg.norm(d["v_r_B"], axis=1).max()),
     }
     if mlp:
         try:

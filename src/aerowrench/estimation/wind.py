@@ -43,6 +43,7 @@ from typing import NamedTuple
 import numpy as np
 from scipy import stats
 
+from .._choices import WIND_METHODS
 from ..aero.model import INFLOW_NEWTON, EstimatorAeroModel
 from ..errors import ParameterError
 from ..kernels import est_model, wind_ekf_step, wind_prep
@@ -52,7 +53,6 @@ from ..vehicle import VehicleParams, rotor_wrench
 
 __all__ = ["WIND_METHODS", "WindEstimatorParams", "WindEstimator", "WindState", "WindOutput", "model_eval"]
 
-WIND_METHODS = ("power", "force", "mlp", "fusion")
 
 
 def model_eval(model: EstimatorAeroModel, omega, v_r_B):
@@ -86,9 +86,12 @@ class WindEstimatorParams:
         Low-pass time constant of the MLP output (s).
     q_contact_factor : float
         Factor on ``q_wind`` while contact is flagged: the wind is taken as steady during a
-        contact (powers alone would otherwise let the unobservable direction wander).
+        contact (powers alone would otherwise let the unobservable direction wander; letting the
+        wind move along the airspeed only, where the powers see it, was measured worse: a push
+        changes the powers too).
     arm_time : float
-        Start-up time (s) during which no contact is declared while the filters converge.
+        Start-up time (s) during which no contact is declared while the filters converge; the
+        force is not gated in it (an unconverged filter would take its own error for a contact).
     power_window : float
         Time constant (s) of the averaged power-innovation test, which catches a contact that
         grows too slowly for the per-sample force gate (the filter would take it for wind, and
@@ -100,6 +103,16 @@ class WindEstimatorParams:
     min_contact_force, min_contact_torque : float
         Floors of the contact-wrench test in wind (N, N·m): what the aerodynamic model's
         unsteady error (turbulence, lag) can produce alone.
+    release_fraction : float
+        The release rule (in :class:`~aerowrench.observer.Observer`): while a contact is flagged
+        the wind is held, so after the contact ends the wind's change meanwhile would keep the
+        flag up. A contact is taken as ended when, over the estimator's settling time ``2/K``,
+        the external force has dropped by at least this fraction of the contact force estimated
+        at its start; the contact estimate then restarts from zero and the wind filter re-acquires
+        from the force.
+    reacquire_time : float
+        Seconds of that re-acquisition (force not gated, wind uncertainty reset to ``sigma_p0``;
+        the detectors are off meanwhile).
     """
 
     method: str = "fusion"
@@ -115,16 +128,21 @@ class WindEstimatorParams:
     power_test: bool = False
     min_contact_force: float = 0.25
     min_contact_torque: float = 0.02
+    release_fraction: float = 0.5
+    reacquire_time: float = 0.3
 
     def __post_init__(self):
         if self.method not in WIND_METHODS:
             raise ParameterError("wind.method", f"unknown method {self.method!r}; known: "
                                  f"{', '.join(WIND_METHODS)}")
         for f in ("q_wind", "sigma_p0", "model_rel_force", "power_model_W", "false_alarm_rate", "mlp_tau",
-                  "q_contact_factor", "arm_time", "power_window", "min_contact_force", "min_contact_torque"):
+                  "q_contact_factor", "arm_time", "power_window", "min_contact_force", "min_contact_torque",
+                  "release_fraction", "reacquire_time"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"wind.{f}", f"must be finite and > 0, got {v!r}")
+        if self.release_fraction >= 1.0:
+            raise ParameterError("wind.release_fraction", f"must be < 1, got {self.release_fraction!r}")
 
 
 class WindState(NamedTuple):
@@ -219,7 +237,8 @@ class WindEstimator:
         return WindState(np.zeros(3), P0, float(self.vehicle.n_rotors), False)
 
     def step(self, state: WindState, meas: Measurement, dt: float, contact: bool,
-             use_force: bool = True, use_power: bool = True) -> tuple[WindState, WindOutput]:
+             use_force: bool = True, use_power: bool = True,
+             converging: bool = False) -> tuple[WindState, WindOutput]:
         """One sample: returns the new state and its :class:`WindOutput`.
 
         Parameters
@@ -232,6 +251,8 @@ class WindEstimator:
         use_force, use_power : bool
             False where the sample's accelerometer / power reading was rejected: that measurement
             is left out (with neither, the filter only predicts and its covariance grows).
+        converging : bool
+            Start-up (before ``arm_time``): every force sample is used, none gated out.
         """
         p = self.params
         if p.method == "mlp" and not (use_force and use_power):
@@ -259,10 +280,11 @@ class WindEstimator:
         wind_prep(np.asarray(meas.q_WB, float), w, np.asarray(meas.acc_B, float), self.vehicle.mass,
                   self.vehicle.k_f, Pm, sp.power_noise_rel, sp.power_noise_abs, p.power_model_W, R, fm, sig_p)
         mo = self.model
-        q = p.q_wind * (p.q_contact_factor if contact else 1.0)
         x, P = state.x.copy(), state.P.copy()  # the kernel updates in place
+        q = p.q_wind * (p.q_contact_factor if contact else 1.0)
+        gate = self.gate if (p.method == "fusion" and not converging) else np.inf
         wind_ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, use_f, sig_p,
-                      self.sig_f, p.model_rel_force, self.gate if p.method == "fusion" else np.inf,
+                      self.sig_f, p.model_rel_force, gate,
                       mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
                       mo.eta, mo.p_idle, INFLOW_NEWTON, out)
         nis_p = state.nis_power_avg

@@ -37,6 +37,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from .._choices import ESTIMATORS
 from ..errors import ParameterError
 from ..rotations import cross, quat_to_rotmat
 from ..sensors import Measurement
@@ -52,7 +53,6 @@ __all__ = [
     "make_estimator",
 ]
 
-ESTIMATORS = ("momentum", "acceleration", "hybrid")
 
 
 def _gain3(name: str, v) -> tuple[float, float, float]:

@@ -71,9 +71,11 @@ def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
     files["metrics"] = write_json(out_dir / "metrics.json", metrics)
     if figures:
         from ..plots import save_run_figures
+        from ..plots.figures import enabled_detectors
 
         title = f"{sc.name} ({res.metrics['estimator']}, {res.metrics['vehicle']})"
-        files.update(save_run_figures(res.log, out_dir, title=title))
+        files.update(save_run_figures(res.log, out_dir, title=title,
+                                      detectors=enabled_detectors(res.info.get("observer_config"))))
         if "hull_B" in res.info and "est_contact_point_B_x" in res.log:
             from ..plots.contact import fig_contact_location
             from ..plots.figures import save_figure

@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from ..atomic import write_frame, write_json
+from ..atomic import write_json
 from ..errors import LogError, ParameterError
 from ..observer import Observer, ObserverConfig
 from ..sensors import SensorParams
@@ -51,7 +51,10 @@ def resolve_vehicle(spec, info: dict) -> VehicleParams:
             return get_preset(spec)
         p = Path(spec)
         if not p.exists():
-            raise ParameterError("vehicle", f"{spec!r} is neither a preset ({', '.join(PRESETS)}) nor a file")
+            from ..errors import did_you_mean
+
+            raise ParameterError("vehicle", f"{spec!r} is neither a preset ({', '.join(PRESETS)}) nor a "
+                                            f"file{did_you_mean(spec, PRESETS)}")
         from .identify import read_vehicle_file
 
         return read_vehicle_file(p)
@@ -70,49 +73,64 @@ def _robust_sigma(x: np.ndarray) -> np.ndarray:
 def sensor_noise_from_log(log) -> SensorParams:
     """White-noise levels of the log's sensors, estimated from first differences (no biases)."""
     rate = 1.0 / float(np.median(np.diff(log.t)))
-    acc = float(np.mean(_robust_sigma(log.acc_B)))
+    acc = float(np.mean(_robust_sigma(log.acc_B))) if np.isfinite(log.acc_B).any() else 0.0  # none logged
     gyr = float(np.mean(_robust_sigma(log.gyro_B)))
     om = float(np.mean(_robust_sigma(log.omega))) if log.omega is not None else 0.0
     return SensorParams(accel_noise_density=acc / math.sqrt(rate), gyro_noise_density=gyr / math.sqrt(rate),
                         omega_noise=om, name="from-log")
 
 
-def make_observer(log, vehicle: VehicleParams, config: ObserverConfig | None = None) -> Observer:
+def make_observer(log, vehicle: VehicleParams, config: ObserverConfig | None = None, *,
+                  aero_model=None) -> Observer:
     """The observer of a log: ``config`` (default :data:`LOG_DEFAULTS`) on the log's clock and noise."""
     cfg = config or LOG_DEFAULTS
     if len(log) < 2:
         raise LogError("the log has fewer than 2 samples")
     dt = float(np.median(np.diff(log.t)))
     sensors = sensor_noise_from_log(log) if cfg.sensor_params() is None else None
-    return Observer(cfg, vehicle, dt=dt, sensors=sensors)
+    # rotor speeds from motor commands (not ESC rpm or a measured column): saturation disarms detection
+    commanded = log.meta.get("rotor_source") not in (None, "omega", "esc")
+    return Observer(cfg, vehicle, dt=dt, sensors=sensors, aero_model=aero_model, commanded_rotors=commanded)
 
 
-def run_observer(log, observer: Observer) -> pd.DataFrame:
+def run_observer(log, observer: Observer, *, chunk_rows: int | None = None, t_before: float | None = None,
+                 dt0: float | None = None, first_row: int = 0, reset: bool = True) -> pd.DataFrame:
     """The observer over a whole log: one row of ``est_*`` / ``det_*`` columns per sample.
 
     The first sample's step is ``t[1] - t[0]``, each later one ``t[k] - t[k-1]``, as in the
-    simulation harness for a uniform clock.
+    simulation harness for a uniform clock. The chain runs compiled
+    (:meth:`~aerowrench.observer.Observer.run`), ``chunk_rows`` samples per call (default: the
+    whole log in one call).
+
+    A long log read in blocks continues block after block: ``reset=False`` keeps the observer's
+    state, ``t_before`` is the time of the previous block's last sample, ``dt0`` the first
+    sample's step of the whole log and ``first_row`` the block's first row (for messages).
     """
     if log.omega is None:
         raise LogError("the log has no rotor speeds or motor commands: no estimator can run without a "
                        "rotor model")
     t = log.t
     N = len(t)
+    if reset:
+        observer.reset()
+    dt = np.empty(N)
+    if N:
+        dt[1:] = np.diff(t)
+        dt[0] = (t[0] - t_before if t_before is not None else
+                 dt0 if dt0 is not None else float(t[1] - t[0]) if N > 1 else observer.dt)
+    bad = ~(dt > 0)
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        raise LogError(f"time does not increase at sample {first_row + k} (t = {t[k]})")
+    rows = int(chunk_rows or max(N, 1))
+    arrays = {"t": t, "dt": dt, "acc_B": log.acc_B, "gyro_B": log.gyro_B, "omega": log.omega, "p_W": log.p_W,
+              "v_W": log.v_W, "q_WB": log.q_WB, "power": log.power}
+    parts = [observer.run({k: (None if v is None else v[i:i + rows]) for k, v in arrays.items()})
+             for i in range(0, N, rows)]
     cols = observer.columns
-    out = np.empty((N, len(cols)))
-    observer.reset()
-    dt0 = float(t[1] - t[0]) if N > 1 else observer.dt
-    for k in range(N):
-        dt = float(t[k] - t[k - 1]) if k else dt0
-        if not dt > 0:
-            raise LogError(f"time does not increase at sample {k} (t = {t[k]})")
-        row = observer.step(log.measurement(k), dt).row()
-        out[k] = [row[c] for c in cols]
-    df = pd.DataFrame(out, columns=cols)
-    for c in cols:
-        if c.endswith("_flag") or c == "est_valid":
-            df[c] = df[c].astype(bool)
-    return df
+    if len(parts) == 1:  # the columns are fresh arrays: the frame takes them as they are
+        return pd.DataFrame(parts[0], columns=cols, copy=False)
+    return pd.DataFrame({c: np.concatenate([p[c] for p in parts]) for c in cols}, columns=cols, copy=False)
 
 
 #: A vehicle whose thrust model gives more than this factor (or less than its inverse) of the thrust
@@ -163,6 +181,8 @@ class OfflineResult:
     metrics: dict
     vehicle: VehicleParams
     files: dict = field(default_factory=dict)
+    #: ``log`` holds every ``log_step``-th row of the log (1: all; see ``estimate_log(keep_rows=)``)
+    log_step: int = 1
 
     def summary_lines(self) -> list[str]:
         m = self.metrics
@@ -173,11 +193,9 @@ class OfflineResult:
                f"RMS {m['steady_flight_rms_force_frac_weight']:.3f}",
                f"  on the ground (idle): upward force {m['ground_idle_force_frac_weight']:.3f} of the weight",
                f"  contact flagged on {m['contact_fraction']:.1%} of samples"]
-        dropped = {k: v for k, v in (m.get("dropped_samples") or {}).items() if v}
-        if dropped:
-            out.append("  dropped samples (not finite, implausible or a jump no vehicle makes): "
-                       + ", ".join(f"{k} {v}" for k, v in dropped.items())
-                       + f"; estimate invalid on {m['invalid_samples']} samples")
+        from .._term import observer_health_lines
+
+        out += observer_health_lines(m, m["samples"])
         if m.get("wind_median_speed_m_s") is not None:
             out.append(f"  wind: median {m['wind_median_speed_m_s']:.2f} m/s, max "
                        f"{m['wind_max_speed_m_s']:.2f} m/s")
@@ -198,8 +216,98 @@ class OfflineResult:
         return list(self.metrics.get("warnings", []))
 
 
+def read_log_declared(path, frame: str | None = None, quat_order: str | None = None):
+    """``read_log`` with the declared conventions (a ULog is NED/FRD, (w, x, y, z) by definition)."""
+    from . import read_log
+
+    path = Path(path)
+    if path.suffix.lower() == ".ulg":
+        for name, v, native in (("--frame", frame, "ned-frd"), ("--quat-order", quat_order, "wxyz")):
+            if v is not None and str(v).lower() != native:
+                raise ParameterError(name, f"a PX4 ULog is {native} by definition, got {v!r}")
+        return read_log(path)
+    return read_log(path, frame=frame, quat_order=quat_order)
+
+
+def resolve_actuator(spec):
+    """The ``[actuator]`` model of a vehicle file (None for presets, the log's own vehicle, no table)."""
+    if isinstance(spec, str | Path) and spec and spec not in PRESETS and Path(spec).is_file():
+        from .identify import read_vehicle_bundle
+
+        return read_vehicle_bundle(spec).actuator
+    return None
+
+
+def _estimator_for_log(log, observer: ObserverConfig | None, notes: list[str]) -> ObserverConfig | None:
+    """Momentum for a log without an accelerometer (a note), or a clear refusal of what cannot run."""
+    if log.meta.get("has_accelerometer", True):
+        return observer
+    cfg = observer or LOG_DEFAULTS
+    if cfg.estimator == "momentum":
+        return observer
+    src = log.meta.get("source", "log")
+    if observer is None or observer == LOG_DEFAULTS:
+        if not log.meta.get("has_velocity", True):
+            raise LogError(f"{src}: no accelerometer and no velocity: no estimator can run")
+        notes.append(f"the log has no accelerometer: estimator momentum (the {cfg.estimator} estimator "
+                     "needs the accelerometer)")
+        return cfg.updated(estimator="momentum")
+    raise LogError(f"{src}: the log has no accelerometer (meas_acc_B_*): the {cfg.estimator} estimator needs "
+                   "it; use --estimator momentum (it needs the velocity, the gyro and the rotor input only)")
+
+
+#: The result's ``log`` (:class:`OfflineResult`) holds every row of a log up to this many, every k-th row
+#: of a longer one (the output file holds them all).
+KEEP_ROWS = 20_000
+#: The figures of a longer log are drawn from every k-th row, at most about this many.
+FIGURE_ROWS = 20_000
+
+
+@dataclass
+class _CalibrationView:
+    """What the noise calibration and the vehicle checks read of a whole log (kept while it is streamed)."""
+
+    t: np.ndarray
+    acc_B: np.ndarray
+    gyro_B: np.ndarray
+    omega: np.ndarray | None
+    meta: dict
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+
+def _calibration_view(blocks) -> _CalibrationView:
+    parts: dict[str, list] = {"t": [], "acc_B": [], "gyro_B": [], "omega": []}
+    warnings: list[str] = []
+    meta: dict = {}
+    for blk in blocks:
+        for k, v in parts.items():
+            v.append(getattr(blk, k))
+        warnings += blk.meta.get("warnings", [])
+        meta = meta or dict(blk.meta)
+    meta["warnings"] = list(dict.fromkeys(warnings))
+    if any(o is None for o in parts["omega"]):
+        parts["omega"] = None
+    # one field at a time, its blocks dropped at once (a long log's arrays are not held twice)
+    arrays = {k: None if parts[k] is None else np.concatenate(parts.pop(k)) for k in list(parts)}
+    return _CalibrationView(arrays["t"], arrays["acc_B"], arrays["gyro_B"], arrays["omega"], meta)
+
+
+def _near(t: np.ndarray, times: np.ndarray, width: float, closed: bool = False) -> np.ndarray:
+    """``t`` within ``width`` of any of ``times`` (``< width``, or ``<= width`` when ``closed``)."""
+    if len(times) == 0:
+        return np.zeros(len(t), bool)
+    ts = np.sort(np.asarray(times, dtype=float))
+    i = np.searchsorted(ts, t)
+    d = np.minimum(np.abs(t - ts[np.clip(i - 1, 0, len(ts) - 1)]), np.abs(t - ts[np.clip(i, 0, len(ts) - 1)]))
+    return d <= width if closed else d < width
+
+
 def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: ObserverConfig | None = None,
-                 fmt: str = "parquet", figures: bool = True) -> OfflineResult:
+                 fmt: str = "parquet", figures: bool = True, chunk_rows: int | None = None,
+                 keep_rows: int = KEEP_ROWS, *, frame: str | None = None,
+                 quat_order: str | None = None) -> OfflineResult:
     """Run the observer over a flight log and (optionally) write the results.
 
     Parameters
@@ -212,34 +320,129 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
     observer : ObserverConfig, optional
         Estimator, gains, detectors, aerodynamic model, localisation; default
         :data:`LOG_DEFAULTS`. A configuration whose ``noise`` is None calibrates on the log's noise.
+    chunk_rows : int, optional
+        Rows per block (default :data:`~aerowrench.io.chunks.CHUNK_ROWS`). A CSV or Parquet log is
+        read block by block twice (the noise calibration, then the observer) and its output written
+        block by block, so memory stays bounded whatever the log's length.
+    keep_rows : int
+        The result's ``log`` holds every row of a log up to this many, else every
+        ``OfflineResult.log_step``-th row (the output file holds every row; figures are drawn
+        from at most about :data:`FIGURE_ROWS` rows).
+    frame, quat_order : str, optional
+        The log's declared conventions (CSV/Parquet; see :mod:`aerowrench.io.tabular`).
+
+    A vehicle file's ``[actuator]`` table turns the log's motor commands, PWM or thrust setpoint
+    into the equivalent rotor speeds (:func:`aerowrench.io.tabular.apply_actuator_model`; the motor
+    lag restarts at each block of a streamed log). A log without an accelerometer runs the
+    momentum-based estimator (with a note) unless another one is asked for explicitly (then a
+    LogError). The observer's ``wind.model`` may be a vehicle file with an ``[aero]`` table.
     """
+    from contextlib import ExitStack
+
     from ..sim.metrics import edges
-    from . import read_log
+    from .chunks import CHUNK_ROWS, BlockSpool, BlockWriter, table_blocks
 
     path = Path(path)
-    log, info = read_log(path)
-    veh = resolve_vehicle(vehicle, info)
+    rows = int(chunk_rows or CHUNK_ROWS)
+    if rows < 2 or keep_rows < 1:
+        raise ParameterError("chunk_rows" if rows < 2 else "keep_rows", "must be at least 2 (rows) / 1")
+    from .tabular import apply_actuator_model
+
+    act = resolve_actuator(vehicle)
+    if path.suffix.lower() in (".csv", ".parquet", ".pq"):
+        info: dict = {}
+        veh = resolve_vehicle(vehicle, info)
+
+        # one parse: pass 1 (calibration) spools the validated blocks, pass 2 (observer) reads them back
+        spool = BlockSpool()
+        log = _calibration_view(spool.fill(apply_actuator_model(blk, veh, act) for _, blk in
+                                           table_blocks(path, rows, frame=frame, quat_order=quat_order)))
+        blocks = spool.__iter__
+    else:
+        full, info = read_log_declared(path, frame, quat_order)
+        veh = resolve_vehicle(vehicle, info)
+        full = apply_actuator_model(full, veh, act)
+        log, spool = full, None
+
+        def blocks():
+            return iter([full])
+
     if log.omega is not None and log.omega.shape[1] != veh.n_rotors:
         raise LogError(f"{path}: the log has {log.omega.shape[1]} rotors, vehicle {veh.name!r} has "
                        f"{veh.n_rotors}")
     if len(log) < MIN_SAMPLES:
         raise LogError(f"{path}: {len(log)} samples: at least {MIN_SAMPLES} are needed (the estimators need "
                        "a history, the detectors calibrate on the log's own noise)")
-    obs = make_observer(log, veh, observer)
-    est = run_observer(log, obs)
-    warnings = list(log.meta.get("warnings", [])) + vehicle_warnings(log, veh)
-    F = est[["est_f_ext_W_x", "est_f_ext_W_y", "est_f_ext_W_z"]].to_numpy()
-    contact = est["det_contact_flag" if "det_contact_flag" in est else "det_chi2_flag"].to_numpy()
-    t = log.t
+    notes: list[str] = []
+    observer = _estimator_for_log(log, observer, notes)
+    aero_model = None
+    cfg_w = (observer or LOG_DEFAULTS).wind
+    if cfg_w is not None and str(cfg_w.model).lower().endswith(".toml"):
+        from .identify import read_vehicle_bundle
+
+        aero_model = read_vehicle_bundle(cfg_w.model).aero_model()
+        if aero_model is None:
+            raise ParameterError("wind.model", f"{cfg_w.model}: the vehicle file has no [aero] table "
+                                 "(identify on a flight with forward flight)")
+    obs = make_observer(log, veh, observer, aero_model=aero_model)
+    warnings = notes + list(log.meta.get("warnings", [])) + vehicle_warnings(log, veh)
+    t = np.asarray(log.t)
+    N = len(t)
+    dt0 = float(t[1] - t[0])
+    with np.errstate(over="ignore", invalid="ignore"):
+        om2 = (log.omega ** 2).sum(1) if log.omega is not None else np.zeros(N)
+    del log  # a streamed log's calibration arrays
     dt = obs.dt
     W = veh.mass * veh.g
-    landed = contact & (F[:, 2] <= -0.5 * W)
-
-    df = log.to_frame() if hasattr(log, "to_frame") else pd.DataFrame({"t": t})
-    # a log that already holds estimates (an exported run) gets this observer's instead
-    df = pd.concat([df.drop(columns=[c for c in est.columns if c in df.columns]).reset_index(drop=True), est],
-                   axis=1)
-    df["det_landed_flag"] = landed
+    step = -(-N // keep_rows)
+    fig_step = max(1, N // FIGURE_ROWS)
+    F, contact, landed, px4, wind_sp, cpt, kept, fig = [], [], [], [], [], [], [], []
+    obs.reset()
+    with ExitStack() as stack:
+        writer = None
+        if out_dir is not None:
+            out_dir = Path(out_dir)
+            out_dir.mkdir(parents=True, exist_ok=True)
+            writer = stack.enter_context(BlockWriter(out_dir / f"estimate.{fmt}"))
+        r0, t_before = 0, None
+        for blk in blocks():
+            est = run_observer(blk, obs, t_before=t_before, dt0=dt0, first_row=r0, reset=False,
+                               chunk_rows=rows)
+            Fb = est[["est_f_ext_W_x", "est_f_ext_W_y", "est_f_ext_W_z"]].to_numpy()
+            cb = est["det_contact_flag" if "det_contact_flag" in est else "det_chi2_flag"].to_numpy()
+            lb = cb & (Fb[:, 2] <= -0.5 * W)
+            df = blk.to_frame() if hasattr(blk, "to_frame") else pd.DataFrame({"t": blk.t})
+            # a log that already holds estimates (an exported run) gets this observer's instead
+            df = pd.concat([df.drop(columns=[c for c in est.columns if c in df.columns])
+                            .reset_index(drop=True), est], axis=1)
+            df["det_landed_flag"] = lb
+            series = getattr(blk, "series", {}) or {}
+            if "px4_landed" in series:
+                px = np.asarray(series["px4_landed"], dtype=float)
+                px4.append(px)
+                df["px4_landed"] = px > 0.5
+            F.append(Fb)
+            contact.append(cb)
+            landed.append(lb)
+            if "est_wind_W_x" in est:
+                w = est[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy()
+                wind_sp.append(np.linalg.norm(w, axis=1))
+            if "est_contact_point_B_x" in est:
+                cpt.append(est[["est_contact_point_B_x", "est_contact_point_B_y",
+                                "est_contact_point_B_z"]].to_numpy())
+            if writer is not None:
+                writer.write(df)
+            # copies: a slice of a block would keep the whole block alive
+            kept.append(df if step == 1 else df.iloc[(-r0) % step::step].copy())
+            if figures and out_dir is not None and fig_step > 1:
+                fig.append(df.iloc[(-r0) % fig_step::fig_step].copy())
+            r0 += len(blk)
+            t_before = float(blk.t[-1])
+            del df, est
+    if spool is not None:
+        spool.close()
+    df = pd.concat(kept, ignore_index=True) if len(kept) > 1 else kept[0].reset_index(drop=True)
+    F, contact, landed = np.concatenate(F), np.concatenate(contact), np.concatenate(landed)
 
     fn = np.linalg.norm(F, axis=1) / W
     noise = obs.sensors
@@ -260,72 +463,64 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
     }
     # steady flight: more than 1 s from any of our contact transitions, not in contact
     r, f = edges(contact)
-    near = np.zeros(len(t), bool)
-    for k in np.concatenate([r, f]):
-        tk = t[min(k, len(t) - 1)]
-        near |= np.abs(t - tk) < 1.0
+    near = _near(t, t[np.minimum(np.concatenate([r, f]).astype(int), len(t) - 1)], 1.0)
     steady = ~contact & ~near
     metrics["steady_flight_s"] = float(steady.sum() * dt)
     metrics["steady_flight_max_force_frac_weight"] = float(fn[steady].max()) if steady.any() else math.nan
     metrics["steady_flight_rms_force_frac_weight"] = (float(np.sqrt(np.mean(fn[steady] ** 2)))
                                                       if steady.any() else math.nan)
-    with np.errstate(over="ignore", invalid="ignore"):
-        om2 = (log.omega ** 2).sum(1) if log.omega is not None else np.zeros(len(t))
     om2 = np.where(np.isfinite(om2), om2, np.nan)
     top = np.nanmax(om2) if np.isfinite(om2).any() else 0.0
     idle = om2 <= 0.05 * top if top > 0 else np.ones(len(t), bool)
     idle &= ~near
     metrics["ground_idle_force_frac_weight"] = float(np.median(-F[idle, 2]) / W) if idle.any() else math.nan
     metrics["ground_idle_contact_fraction"] = float(contact[idle].mean()) if idle.any() else math.nan
-    if "est_wind_W_x" in est:
-        sp = np.linalg.norm(est[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy(), axis=1)
+    if wind_sp:
+        sp = np.concatenate(wind_sp)
         metrics["wind_median_speed_m_s"] = float(np.median(sp))
         metrics["wind_max_speed_m_s"] = float(np.max(sp))
-    if "est_contact_point_B_x" in est:
-        c = est[["est_contact_point_B_x", "est_contact_point_B_y", "est_contact_point_B_z"]].to_numpy()
+    if cpt:
+        c = np.concatenate(cpt)
         ok = np.all(np.isfinite(c), axis=1)
         metrics["contact_point_samples"] = int(ok.sum())
         metrics["contact_point_median_B"] = np.median(c[ok], axis=0).tolist() if ok.any() else None
 
-    series = getattr(log, "series", {}) or {}
-    if "px4_landed" in series:
-        px = np.asarray(series["px4_landed"], dtype=float)
+    if px4:
+        px = np.concatenate(px4)
         valid = np.isfinite(px)
         pxb = px > 0.5
         pr, pf = edges(pxb)
-        excl = np.zeros(len(t), bool)
+        ks = [int(k) for k in sorted(np.concatenate([pr, pf])) if 0 < k < len(t)]
+        excl = _near(t, t[ks], 0.5, closed=True)
         trans = []
-        for k in sorted(np.concatenate([pr, pf])):
-            if k == 0 or k >= len(t):
-                continue
-            excl |= np.abs(t - t[k]) <= 0.5
+        for k in ks:
             state = "landed" if pxb[k] else "airborne"
             # our nearest transition into the same state
-            ours = [j for j in range(1, len(t)) if landed[j] == pxb[k] and landed[j - 1] != pxb[k]]
-            j = min(ours, key=lambda j: abs(t[j] - t[k])) if ours else None
+            ours = np.flatnonzero((landed[1:] == pxb[k]) & (landed[:-1] != pxb[k])) + 1
+            j = int(ours[np.argmin(np.abs(t[ours] - t[k]))]) if len(ours) else None
             trans.append({"px4_state": state, "px4_t_s": float(t[k]),
                           "ours_t_s": float(t[j]) if j is not None else math.nan,
                           "delay_s": float(t[j] - t[k]) if j is not None else math.nan})
         use = valid & ~excl
         metrics["px4_agreement"] = float(np.mean(landed[use] == pxb[use])) if use.any() else math.nan
         metrics["transitions"] = trans
-        df["px4_landed"] = pxb
     else:
         metrics["px4_agreement"] = None
         metrics["transitions"] = []
 
-    res = OfflineResult(df, metrics, veh)
+    res = OfflineResult(df, metrics, veh, log_step=step)
     if out_dir is not None:
-        out_dir = Path(out_dir)
-        out_dir.mkdir(parents=True, exist_ok=True)
-        res.files["log"] = write_frame(df, out_dir / f"estimate.{fmt}")
+        res.files["log"] = out_dir / f"estimate.{fmt}"
         res.files["metrics"] = write_json(out_dir / "metrics.json", metrics)
         if figures:
             from ..plots import save_run_figures
+            from ..plots.figures import enabled_detectors
 
             unit = "; mass unknown: read N as N/kg" if metrics["mass_normalised"] else ""
             title = f"{path.name} ({obs.config.estimator}{unit})"
-            res.files.update(save_run_figures(df, out_dir, title=title))
+            fdf = df if fig_step == 1 else pd.concat(fig, ignore_index=True)
+            res.files.update(save_run_figures(fdf, out_dir, title=title,
+                                              detectors=enabled_detectors(obs.config)))
     return res
 
 
@@ -333,22 +528,52 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
 class IdentifyOutput:
     result: object
     path: Path
+    figure: Path | None = None
+
+    @property
+    def warnings(self) -> list[str]:
+        return list(getattr(self.result, "warnings", ()))
 
     def summary_lines(self) -> list[str]:
         s = self.result.summary() if hasattr(self.result, "summary") else str(self.result)
-        return [*str(s).splitlines(), f"wrote {self.path}"]
+        files = [str(self.path)] + ([str(self.figure)] if self.figure is not None else [])
+        return [*str(s).splitlines(), f"wrote {', '.join(files)}"]
 
 
-def identify_log(path, out: Path, mass: float | None = None) -> IdentifyOutput:
-    """Identify the thrust (and drag) model of a log's vehicle and write a vehicle TOML file."""
-    from . import read_log
-    from .identify import identify, write_vehicle_file
+def identify_log(path, out: Path, mass: float | None = None, *, vehicle=None, frame: str | None = None,
+                 quat_order: str | None = None, actuator=None, figures: bool = True) -> IdentifyOutput:
+    """Identify a log's vehicle (thrust model and curve, motor lag, drag, torque bias, inertia) and write
+    a vehicle TOML file (plus ``<out>.fit.png``, the fit report, with ``figures``).
 
-    log, info = read_log(Path(path))
-    veh = info.get("vehicle")
+    Parameters
+    ----------
+    path : ``.ulg``, ``.csv`` or ``.parquet``
+    out : Path
+        The vehicle file to write (atomically; nothing is written when identification fails).
+    mass : float, optional
+        Known mass (kg): thrust in N; else per unit mass.
+    vehicle : preset name, vehicle file or VehicleParams, optional
+        Geometry, spins and limits (required for CSV/Parquet; a ULog brings PX4's). A vehicle
+        file's ``[actuator]`` table declares the input, PWM range and curve shape.
+    frame, quat_order : str, optional
+        The log's declared conventions (CSV/Parquet).
+    actuator : ActuatorModel, optional
+        Overrides the vehicle file's actuator table (e.g. ``ActuatorModel.px4(THR_MDL_FAC)``).
+    """
+    from .identify import fit_figure, identify, write_vehicle_file
+
+    log, info = read_log_declared(path, frame, quat_order)
+    if vehicle is not None:
+        veh = resolve_vehicle(vehicle, info)
+        if actuator is None:
+            actuator = resolve_actuator(vehicle)
+    else:
+        veh = info.get("vehicle")
     if veh is None:
-        raise LogError(f"{path}: identification needs the rotor geometry; CSV/Parquet logs need a vehicle "
-                       "file (not supported yet by 'identify')")
-    res = identify(log, veh, mass=mass)
+        raise LogError(f"{path}: identification needs the rotor geometry: give --vehicle PRESET or a vehicle "
+                       "file (CSV/Parquet logs do not carry it)")
+    res = identify(log, veh, mass=mass, actuator=actuator)
+    out = Path(out)
     p = write_vehicle_file(res.vehicle, out, identification=res)
-    return IdentifyOutput(res, Path(p))
+    fig = fit_figure(res, out.with_name(out.name + ".fit.png")) if figures else None
+    return IdentifyOutput(res, Path(p), fig)
