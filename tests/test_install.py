@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import shutil
 import subprocess
 import sys
@@ -33,7 +34,11 @@ pytestmark = pytest.mark.slow
 REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "src" / "aerowrench"
 SAMPLE_ULOG = REPO.parent / "shared" / "data" / "sample_px4_events.ulg"
-VERSION = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["version"]
+# the version pyproject.toml takes from the package (tool.setuptools.dynamic), read without importing it
+assert tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["dynamic"]["version"] == {
+    "attr": "aerowrench.__version__"}
+VERSION = re.search(r'^__version__ = "([^"]+)"', (REPO / "src" / "aerowrench" / "__init__.py").read_text(),
+                    re.M)[1]
 
 SCENARIOS = sorted(p.name for p in (PKG / "experiments" / "scenarios").glob("*.toml"))
 MODELS = sorted(p.name for p in (PKG / "aero" / "models").iterdir() if p.is_file())

@@ -192,11 +192,17 @@ def cmd_sweep(args) -> int:
     load_scenario(path)
     out = check_output_dir(Path(args.out) if args.out else Path("runs") / f"sweep_{path.stem}")
     kw = {"estimator": args.estimator} if args.estimator else {}
+    if args.duration is not None:
+        kw["duration"] = args.duration
+    where = f" on {args.scheduler}" if args.scheduler else ""
     with _progress() as prog:
-        task = prog.add_task(f"{path.stem} × {args.runs}", total=1.0)
+        task = prog.add_task(f"{path.stem} × {args.runs}{where}", total=1.0)
         res = run_sweep(path, args.runs, out, base_seed=args.base_seed, workers=args.workers,
                         window=args.window, tolerance=args.tolerance, latch=args.latch,
+                        scheduler=args.scheduler, chunk_size=args.chunk_size, resume=args.resume,
                         progress=lambda f: prog.update(task, completed=f), **kw)
+    if res.reused_runs:
+        print(f"resumed: {res.reused_runs} of {args.runs} runs from the finished chunks of an earlier start")
     s = res.summary
     head = ("detector", "contacts", f"detected ≤ {args.window:g} s", "rate (95 % CI)",
             "median latency (s)", "false alarms", "per hour (95 % CI)")
@@ -481,7 +487,18 @@ def build_parser() -> argparse.ArgumentParser:
                    help="number of seeded runs (1 to 1,000,000)")
     p.add_argument("--base-seed", type=SEED, default=1000,
                    help="run i uses seed base_seed + i (integer >= 0)")
-    p.add_argument("--workers", type=WORKERS, default=None, help="processes (default: all cores)")
+    p.add_argument("--workers", type=WORKERS, default=None,
+                   help="local processes (default: all cores; with --scheduler, the cluster's workers)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run the chunks on the Dask distributed scheduler at ADDRESS (tcp://host:8786; "
+                   "needs the 'dask' extra, and aerowrench on the workers)")
+    p.add_argument("--chunk-size", type=COUNT, default=None, metavar="N",
+                   help="runs per chunk (default: about four chunks per worker, at most 16 runs)")
+    p.add_argument("--resume", action=argparse.BooleanOptionalAction, default=True,
+                   help="reuse the finished chunks of an interrupted start of the same sweep, kept in "
+                   ".<out>.sweep-chunks beside the output folder (default: yes)")
+    p.add_argument("--duration", type=POSITIVE, default=None,
+                   help="simulated seconds per run (default: the scenario's)")
     p.add_argument("--window", type=POSITIVE, default=0.1, help="detection window after onset (s, > 0)")
     p.add_argument("--tolerance", type=NONNEG, default=0.5,
                    help="a flag within this time of a contact is the contact's; beyond it, a false "

@@ -5,10 +5,20 @@ random disturbance element change, reproducibly. Each worker returns the run's m
 detector, the statistic it needs for the ROC: for every contact onset the largest statistic within
 the detection window after it, and the largest statistic over each contact-free stretch (the
 quiet samples of :mod:`aerowrench.sim.metrics`). Rates come with Wilson score intervals (95 %).
+
+The runs go out in chunks of consecutive runs: to local processes by default, or to the workers of
+a Dask distributed cluster (``scheduler``, the ``dask`` extra). Results are ordered by run, whatever
+order the chunks finish in, so a sweep gives the same figures however it is spread. With an output
+folder, each finished chunk's runs are kept (written whole) in a hidden state folder beside it,
+``.<name>.sweep-chunks/``; an interrupted sweep started again with the same scenario, base seed
+and options re-runs only what is missing, and the state folder is removed once the output folder
+is written.
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
 import math
 import os
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -17,12 +27,16 @@ from pathlib import Path
 
 import numpy as np
 
-from ..atomic import atomic_dir, check_output_dir, write_json
-from ..errors import ParameterError, did_you_mean
+from ..atomic import _TMP_RE, _pid_alive, _stem, atomic_dir, atomic_path, check_output_dir, write_json
+from ..errors import OutputError, ParameterError, did_you_mean
 from ..estimation.wind import WindEstimatorParams
 from ..sim.metrics import CONTACT_TOL_S, LATCH_S, edges, flag_figures, quiet_mask
 
-__all__ = ["wilson", "run_sweep", "SweepResult", "roc_curve", "user_summary", "user_table"]
+__all__ = ["wilson", "run_sweep", "SweepResult", "roc_curve", "user_summary", "user_table", "pool_map",
+           "dask_map", "state_dir"]
+
+#: The most runs in one chunk (the unit sent to a worker, kept on disk, counted by the progress bar).
+MAX_CHUNK = 16
 
 
 def wilson(k: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -74,6 +88,23 @@ def _one(args):
     return out
 
 
+def _chunk(args):
+    """The runs of one chunk: ``(src, seeds, window, kw, (tolerance, latch))`` -> one result per seed."""
+    src, seeds, window, kw, tl = args
+    return [_plain(_one((src, seed, window, kw, tl))) for seed in seeds]
+
+
+def _plain(o):
+    """A run's result as plain lists, dicts and Python numbers (what its JSON state reads back as)."""
+    if isinstance(o, dict):
+        return {k: _plain(v) for k, v in o.items()}
+    if isinstance(o, list | tuple):
+        return [_plain(v) for v in o]
+    if isinstance(o, np.generic):
+        return o.item()
+    return o
+
+
 def roc_curve(onset_max: list[float], quiet_max: list[float], quiet_hours: float, n: int = 200):
     """Detection rate vs false alarms per hour over threshold scales (threshold × s).
 
@@ -92,15 +123,20 @@ def roc_curve(onset_max: list[float], quiet_max: list[float], quiet_hours: float
 
 @dataclass
 class SweepResult:
+    """A sweep: the scenario's name, each run's result (ordered by run), the summary, the files
+    written, and how many runs were taken from an interrupted earlier start (``reused_runs``)."""
+
     scenario: str
     runs: list
     summary: dict = field(default_factory=dict)
     files: dict = field(default_factory=dict)
+    reused_runs: int = 0
 
 
 def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int = 1000,
               workers: int | None = None, window: float = 0.1, progress=None,
-              tolerance: float = CONTACT_TOL_S, latch: float = LATCH_S, **kw) -> SweepResult:
+              tolerance: float = CONTACT_TOL_S, latch: float = LATCH_S, scheduler: str | None = None,
+              chunk_size: int | None = None, resume: bool = True, **kw) -> SweepResult:
     """Run ``n_runs`` seeded variations of a scenario: rates with 95 % intervals, ROC per detector.
 
     ``path``: a scenario file or name, or a :class:`~aerowrench.experiments.scenarios.Scenario`.
@@ -108,6 +144,25 @@ def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int 
     every sample (contacts included; :func:`aerowrench.sim.metrics.flag_figures`): false stretches
     per hour (flags farther than ``tolerance`` s from every contact), release-time percentiles
     and latched runs (flag up more than ``latch`` s with no contact near).
+
+    Parameters
+    ----------
+    workers : int, optional
+        Local processes (default: all cores); unused with ``scheduler``.
+    progress : callable, optional
+        ``progress(fraction)`` after each finished chunk (and once at the start when earlier
+        chunks are reused).
+    scheduler : str, optional
+        Address of a running Dask distributed scheduler (``"tcp://host:8786"``): the chunks run on
+        its workers, which need aerowrench installed (and any file the scenario refers to).
+    chunk_size : int, optional
+        Runs per chunk; default ``ceil(runs / (4 × worker slots))``, at most :data:`MAX_CHUNK`.
+    resume : bool
+        With ``out_dir``: reuse the runs of an interrupted earlier start of the same sweep (same
+        scenario, base seed and options) kept in :func:`state_dir`; ``False`` discards them.
+    **kw
+        Passed to :func:`~aerowrench.experiments.runner.run_scenario` (``estimator``, or a
+        :class:`~aerowrench.sim.SimConfig` field such as ``duration``).
     """
     from .scenarios import find_scenario, load_scenario
 
@@ -136,12 +191,44 @@ def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int 
         if est not in ESTIMATORS:
             raise ParameterError("estimator", f"unknown estimator {est!r}; known: "
                                  f"{', '.join(ESTIMATORS)}{did_you_mean(est, ESTIMATORS)}")
+    if chunk_size is not None:
+        _check_int("chunk_size", chunk_size, 1)
+    if scheduler is not None:
+        if not isinstance(scheduler, str) or not scheduler.strip():
+            raise ParameterError("scheduler", f"must be a Dask scheduler address such as "
+                                 f"'tcp://127.0.0.1:8786', got {scheduler!r}")
+        _distributed()  # the extra is missing: say so before any run
     workers = min(workers or max(1, (os.cpu_count() or 1)), n_runs)
-    src = sc if isinstance(path, Scenario) else str(p)
-    jobs = [(src, base_seed + i, window, kw, (tolerance, latch)) for i in range(n_runs)]
-    runs = []
-    runs = pool_map(_one, jobs, workers, progress)
-    runs.sort(key=lambda r: r["seed"])
+    # to a cluster the scenario itself travels (its file need not be there); locally its path
+    src = sc if isinstance(path, Scenario) or scheduler is not None else str(p)
+    tl = (tolerance, latch)
+    state = None
+    done: dict[int, dict] = {}
+    if out_dir is not None:
+        state = _State(state_dir(out_dir), _state_key(sc, base_seed, window, tl, kw))
+        done = state.load(n_runs) if resume else state.clear()
+    todo = [i for i in range(n_runs) if i not in done]
+    by_run: dict[int, dict] = dict(done)
+
+    def finished(_k, chunk_runs):
+        for r in chunk_runs:
+            by_run[r["seed"] - base_seed] = r
+        if state is not None:
+            state.save(chunk_runs, base_seed)
+
+    if todo:
+        if progress and done:
+            progress(len(done) / n_runs)
+        step = (lambda f: progress((len(done) + f * len(todo)) / n_runs)) if progress else None
+        if scheduler is not None:
+            with _client(scheduler) as client:
+                slots = max(1, sum(client.nthreads().values()))
+                jobs = _chunk_jobs(src, todo, base_seed, window, kw, tl, chunk_size, slots)
+                dask_map(_chunk, jobs, client, step, finished)
+        else:
+            jobs = _chunk_jobs(src, todo, base_seed, window, kw, tl, chunk_size, workers)
+            pool_map(_chunk, jobs, workers, step, finished)
+    runs = [by_run[i] for i in range(n_runs)]  # by run, not by completion
     quiet_h = sum(r["quiet_s"] for r in runs) / 3600.0
     summary = {"scenario": sc.name, "runs": n_runs, "base_seed": base_seed, "window_s": window,
                "contact_free_hours": quiet_h, "detectors": {}}
@@ -185,7 +272,110 @@ def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int 
             save_figure(fig_roc(summary), tmp / "roc.png")
         res.files = {"summary": out_dir / "sweep.json", "runs": out_dir / "runs.json",
                      "roc": out_dir / "roc.png"}
+        state.clear()  # the output is whole: the kept chunks are no longer needed
+    res.reused_runs = len(done)
     return res
+
+
+def _chunk_jobs(src, todo: list[int], base_seed: int, window: float, kw: dict, tl: tuple,
+                chunk_size: int | None, slots: int) -> list[tuple]:
+    """The runs still to do as chunks of consecutive runs (four chunks per worker slot at least)."""
+    size = chunk_size or max(1, min(MAX_CHUNK, math.ceil(len(todo) / (4 * slots))))
+    groups: list[list[int]] = []
+    for i in todo:  # runs in a chunk are consecutive: a chunk never spans a gap left by resuming
+        if groups and groups[-1][-1] == i - 1 and len(groups[-1]) < size:
+            groups[-1].append(i)
+        else:
+            groups.append([i])
+    return [(src, [base_seed + i for i in g], window, kw, tl) for g in groups]
+
+
+def state_dir(out_dir: str | Path) -> Path:
+    """Where a sweep writing ``out_dir`` keeps its finished chunks: ``.<name>.sweep-chunks`` beside it."""
+    out_dir = Path(out_dir)
+    if out_dir.name in ("", ".", ".."):
+        out_dir = Path(os.path.abspath(out_dir))
+    return out_dir.parent / f".{_stem(out_dir.name)}.sweep-chunks"
+
+
+_CHUNK_FILE = "runs-{:07d}-{:07d}.json"
+
+
+def _state_key(sc, base_seed: int, window: float, tl: tuple, kw: dict) -> str:
+    """A digest of everything a run's result depends on except its index."""
+    from .. import __version__
+
+    try:
+        scen = sc.model_dump(mode="json")
+    except Exception:  # noqa: BLE001 - a field JSON cannot hold: its repr identifies it as well
+        scen = repr(sc)
+    blob = json.dumps({"aerowrench": __version__, "scenario": scen, "base_seed": base_seed,
+                       "window": window, "tolerance_latch": list(tl), "options": kw},
+                      sort_keys=True, default=repr)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+class _State:
+    """The finished chunks of a sweep, one JSON file per chunk (written whole: temp + rename)."""
+
+    def __init__(self, path: Path, key: str):
+        self.path, self.key = path, key
+        if os.path.lexists(path) and (path.is_symlink() or not path.is_dir()):
+            raise OutputError(str(path), "exists and is not a folder (a sweep keeps its finished "
+                                         "chunks there); remove it or give another --out")
+
+    def _files(self) -> list[Path]:
+        try:
+            return sorted(p for p in self.path.iterdir()
+                          if p.name.startswith("runs-") and p.suffix == ".json" and p.is_file())
+        except OSError:
+            return []
+
+    def load(self, n_runs: int) -> dict[int, dict]:
+        """Runs of earlier chunks of this sweep by index (those of another sweep are discarded)."""
+        done = {}
+        for f in self._files():
+            try:
+                d = json.loads(f.read_text(encoding="utf-8"))
+                ok = d["key"] == self.key
+                got = {int(r["seed"]) - int(d["base_seed"]): r for r in d["runs"]} if ok else {}
+            except (OSError, ValueError, KeyError, TypeError):
+                ok = False  # unreadable: its runs are run again
+            if not ok:  # another sweep's (other scenario, seed or options) or unreadable: replaced
+                try:
+                    f.unlink()
+                except OSError:
+                    pass
+                continue
+            done.update((i, r) for i, r in got.items() if 0 <= i < n_runs)
+        return done
+
+    def save(self, runs: list, base_seed: int) -> None:
+        i0, i1 = runs[0]["seed"] - base_seed, runs[-1]["seed"] - base_seed
+        f = self.path / _CHUNK_FILE.format(i0, i1)
+        with atomic_path(f) as tmp:  # NaN and infinities kept as such: they must read back the same
+            tmp.write_text(json.dumps({"key": self.key, "base_seed": base_seed, "runs": runs}),
+                           encoding="utf-8")
+
+    def clear(self) -> dict:
+        """Remove the chunk files (and the folder if nothing else is in it); returns ``{}``."""
+        for f in self._files():
+            try:
+                f.unlink()
+            except OSError:
+                pass
+        try:
+            for e in os.scandir(self.path):  # temporaries of a chunk write killed midway
+                m = _TMP_RE.match(e.name)
+                if m and m["stem"].startswith("runs-") and not _pid_alive(int(m["pid"])):
+                    os.unlink(e.path)
+        except OSError:
+            pass
+        try:
+            self.path.rmdir()
+        except OSError:
+            pass
+        return {}
 
 
 def _quantile(x: np.ndarray, q: float) -> float:
@@ -252,18 +442,21 @@ def _check_int(name: str, v, lo: int) -> None:
         raise ParameterError(name, f"must be an integer >= {lo}, got {v!r}")
 
 
-def pool_map(fn, jobs: list, workers: int = 1, progress=None) -> list:
+def pool_map(fn, jobs: list, workers: int = 1, progress=None, on_result=None) -> list:
     """``[fn(j) for j in jobs]`` in ``workers`` processes (in order); ``progress(fraction)`` after each.
 
-    An error in a worker reaches the caller as raised (the project's errors pickle intact); an
-    error or interruption (Ctrl-C, SIGTERM) in the caller cancels the jobs not started and ends
-    the workers at once rather than waiting for them.
+    ``on_result(k, result)`` is called (in the caller's process) as job ``k`` finishes, before
+    ``progress``. An error in a worker reaches the caller as raised (the project's errors pickle
+    intact); an error or interruption (Ctrl-C, SIGTERM) in the caller cancels the jobs not started
+    and ends the workers at once rather than waiting for them.
     """
     jobs = list(jobs)
     out = [None] * len(jobs)
     if workers <= 1 or len(jobs) <= 1:
         for i, j in enumerate(jobs):
             out[i] = fn(j)
+            if on_result:
+                on_result(i, out[i])
             if progress:
                 progress((i + 1) / len(jobs))
         return out
@@ -272,12 +465,64 @@ def pool_map(fn, jobs: list, workers: int = 1, progress=None) -> list:
         futs = {ex.submit(fn, j): i for i, j in enumerate(jobs)}
         for n, fu in enumerate(as_completed(futs), 1):
             out[futs[fu]] = fu.result()
+            if on_result:
+                on_result(futs[fu], out[futs[fu]])
             if progress:
                 progress(n / len(jobs))
     except BaseException:
         _stop_pool(ex)
         raise
     ex.shutdown(wait=True)
+    return out
+
+
+def _distributed():
+    """The ``distributed`` module, or a :class:`ParameterError` naming the extra that brings it."""
+    try:
+        import distributed
+    except ImportError:
+        raise ParameterError("--scheduler", "running on a Dask cluster needs the 'dask' extra: "
+                             "pip install 'aerowrench[dask]'") from None
+    return distributed
+
+
+def _client(address: str):
+    """A :class:`distributed.Client` of the scheduler at ``address``; one that cannot be reached (within
+    Dask's ``distributed.comm.timeouts.connect``, 30 s by default) is a :class:`ParameterError`."""
+    distributed = _distributed()
+    try:
+        return distributed.Client(address, set_as_default=False)
+    except (OSError, TimeoutError, ValueError) as e:
+        why = str(e).splitlines()[0] if str(e) else type(e).__name__
+        raise ParameterError("--scheduler", f"cannot reach the Dask scheduler at {address!r}: "
+                             f"{why}") from None
+
+
+def dask_map(fn, jobs: list, client, progress=None, on_result=None) -> list:
+    """``[fn(j) for j in jobs]`` on the workers of a Dask ``client`` (a
+    :class:`distributed.Client`), in order; as :func:`pool_map` otherwise.
+
+    Results are put back in job order whatever order they finish in. An error in a worker is
+    raised here as it was raised there (the project's errors pickle intact); an error or
+    interruption in the caller cancels every job not finished.
+    """
+    distributed = _distributed()
+    jobs = list(jobs)
+    out = [None] * len(jobs)
+    futs = [client.submit(fn, j, pure=False) for j in jobs]
+    index = {f.key: k for k, f in enumerate(futs)}
+    try:
+        for n, fu in enumerate(distributed.as_completed(futs, loop=client.loop), 1):
+            k = index[fu.key]
+            out[k] = fu.result()
+            fu.release()
+            if on_result:
+                on_result(k, out[k])
+            if progress:
+                progress(n / len(jobs))
+    except BaseException:
+        client.cancel(futs)
+        raise
     return out
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import pickle
 import sys
 import tempfile
@@ -72,17 +71,7 @@ def _parquet_frames(path: Path, rows: int, meta: dict) -> Iterator[pd.DataFrame]
         md = pf.schema_arrow.metadata or {}
     except Exception as e:  # pyarrow raises ArrowInvalid, OSError, ...
         raise LogError(f"{path}: cannot read Parquet file ({type(e).__name__}: {e})") from e
-    if tabular._META_KEY in md:
-        try:
-            stored = json.loads(md[tabular._META_KEY].decode("utf-8"))
-            if isinstance(stored, dict):
-                stored.pop("warnings", None)
-                meta["stored_meta"] = stored
-        except (ValueError, UnicodeDecodeError):
-            meta["warnings"].append("unreadable aerowrench metadata in the Parquet file")
-    for key, name in ((b"aerowrench.frame", "file_frame"), (b"aerowrench.quat_order", "file_quat_order")):
-        if key in md:
-            meta[name] = md[key].decode("utf-8", errors="replace")
+    tabular.read_parquet_meta(md, meta)
 
     def frames():
         try:

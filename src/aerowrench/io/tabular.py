@@ -879,6 +879,22 @@ def _csv_tail_check(path: Path, n_header_fields: int) -> str | None:
     return "the last line has no final newline (possibly cut); kept because every field is present"
 
 
+def read_parquet_meta(md: dict, meta: dict) -> None:
+    """What a Parquet file's key-value metadata ``md`` says, into ``meta``: the metadata the package
+    stored when writing it, and the declared frame and quaternion order."""
+    if _META_KEY in md:
+        try:
+            stored = json.loads(md[_META_KEY].decode("utf-8"))
+            if isinstance(stored, dict):
+                stored.pop("warnings", None)
+                meta["stored_meta"] = stored
+        except (ValueError, UnicodeDecodeError):
+            meta["warnings"].append("unreadable aerowrench metadata in the Parquet file")
+    for key, name in ((b"aerowrench.frame", "file_frame"), (b"aerowrench.quat_order", "file_quat_order")):
+        if key in md:
+            meta[name] = md[key].decode("utf-8", errors="replace")
+
+
 def read_table(
     path,
     *,
@@ -957,18 +973,7 @@ def read_table(
             table = pq.read_table(path)
         except Exception as e:  # pyarrow raises ArrowInvalid, OSError, ...
             raise LogError(f"{path}: cannot read Parquet file ({type(e).__name__}: {e})") from e
-        md = table.schema.metadata or {}
-        if _META_KEY in md:
-            try:
-                stored = json.loads(md[_META_KEY].decode("utf-8"))
-                if isinstance(stored, dict):
-                    stored.pop("warnings", None)
-                    meta["stored_meta"] = stored
-            except (ValueError, UnicodeDecodeError):
-                meta["warnings"].append("unreadable aerowrench metadata in the Parquet file")
-        for key, name in ((b"aerowrench.frame", "file_frame"), (b"aerowrench.quat_order", "file_quat_order")):
-            if key in md:
-                meta[name] = md[key].decode("utf-8", errors="replace")
+        read_parquet_meta(table.schema.metadata or {}, meta)
         try:
             df = table.to_pandas()
         except Exception as e:  # damaged pandas metadata: KeyError, UnicodeDecodeError, JSONDecodeError
