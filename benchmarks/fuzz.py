@@ -47,6 +47,8 @@ from pathlib import Path
 
 import numpy as np
 
+from aerowrench.atomic import MANIFEST
+
 REPO = Path(__file__).resolve().parents[1]
 SAMPLE_ULOG = REPO.parent / "shared" / "data" / "sample_px4_events.ulg"
 
@@ -653,7 +655,9 @@ def run_cli(case: Case, workdir: Path, timeout: float) -> Result:
         if new:
             return Result("partial", dt, f"left {sorted(new)[:3]} after an error: {shown}")
         return Result("clean", dt, lines[-1][:200] if lines else "")
-    hidden = [p for p in new if any(part.startswith(".") for part in Path(p).parts)]
+    # an output folder's manifest (what the tool wrote there) is not a temporary
+    hidden = [p for p in new if any(part.startswith(".") for part in Path(p).parts)
+              and Path(p).name != MANIFEST]
     if hidden:
         return Result("partial", dt, f"left hidden temporaries {hidden[:3]}: {shown}")
     return Result("ok", dt)
