@@ -411,7 +411,7 @@ def write_frame(df, path: str | Path) -> Path:
     path = Path(path)
     with atomic_path(path) as tmp:
         if path.suffix == ".parquet":
-            df.to_parquet(tmp, index=False)
+            df.to_parquet(tmp, index=False, row_group_size=65_536)  # streamable by row group
         else:
             df.to_csv(tmp, index=False, float_format="%.17g")
     return path

@@ -283,7 +283,9 @@ def _calibration_view(blocks) -> _CalibrationView:
     meta: dict = {}
     for blk in blocks:
         for k, v in parts.items():
-            v.append(getattr(blk, k))
+            a = getattr(blk, k)
+            # a copy: a block's column may be a view that would keep the whole block alive
+            v.append(None if a is None else np.array(a))
         warnings += blk.meta.get("warnings", [])
         meta = meta or dict(blk.meta)
     meta["warnings"] = list(dict.fromkeys(warnings))

@@ -1062,6 +1062,7 @@ def write_table(log_or_df, path) -> Path:
                 md = dict(table.schema.metadata or {})
                 md[_META_KEY] = json.dumps(meta, default=_json_default).encode("utf-8")
                 table = table.replace_schema_metadata(md)
-            pq.write_table(table, tmp)
+            # row groups of 65,536 rows: a reader streams them (one row group is decoded whole)
+            pq.write_table(table, tmp, row_group_size=65_536)
     atomic_write_bytes(path, write)
     return path
