@@ -188,11 +188,18 @@ class OfflineResult:
         m = self.metrics
         unit = "N/kg" if m["mass_normalised"] else "N"
         out = [f"{m['source']}: {m['samples']} samples, {m['duration_s']:.1f} s, estimator {m['estimator']}, "
-               f"vehicle {m['vehicle']} (forces in {unit})",
-               f"  steady flight: max |f_ext| = {m['steady_flight_max_force_frac_weight']:.3f} of weight, "
-               f"RMS {m['steady_flight_rms_force_frac_weight']:.3f}",
-               f"  on the ground (idle): upward force {m['ground_idle_force_frac_weight']:.3f} of the weight",
-               f"  contact flagged on {m['contact_fraction']:.1%} of samples"]
+               f"vehicle {m['vehicle']} (forces in {unit})"]
+        if math.isfinite(m["steady_flight_max_force_frac_weight"]):
+            out.append(f"  steady flight: max |f_ext| = {m['steady_flight_max_force_frac_weight']:.3f} of "
+                       f"weight, RMS {m['steady_flight_rms_force_frac_weight']:.3f}")
+        else:
+            out.append("  steady flight: none (every sample is within 1 s of a contact transition)")
+        if math.isfinite(m["ground_idle_force_frac_weight"]):
+            out.append(f"  on the ground (idle): upward force {m['ground_idle_force_frac_weight']:.3f} "
+                       "of the weight")
+        else:
+            out.append("  on the ground (idle): no idle-rotor phase in the log")
+        out.append(f"  contact flagged on {m['contact_fraction']:.1%} of samples")
         from .._term import observer_health_lines
 
         out += observer_health_lines(m, m["samples"])

@@ -471,7 +471,7 @@ def check_gravity(acc_B, q_WB, v_W=None, t=None, drive=None, *, where: str = "lo
     hint = (" (declare the log's convention: a CSV first line '# aerowrench: frame=enu-flu quat=xyzw', "
             "Parquet metadata aerowrench.frame / aerowrench.quat_order, or --frame / --quat-order)")
     if acc_B is not None and np.isfinite(acc_B).any():
-        with np.errstate(invalid="ignore"):
+        with np.errstate(invalid="ignore", over="ignore"):  # a 1e300 glitch is not near 1 g either
             n = np.linalg.norm(acc_B, axis=1)
             ok = np.isfinite(n) & (np.abs(n - g) < 0.5 * g) & np.all(np.isfinite(q_WB), axis=1)
         if ok.sum() < 10:
