@@ -471,8 +471,9 @@ class ObserverState(NamedTuple):
     valid : bool, the previous estimate was valid, not saturated and in the model's domain
     rearm_until : float, s: no detector fires before (recovery after an invalid, saturated or
         out-of-model stretch)
-    history : tuple of (f_ext_W, f_contact_W, contact) of the last ``2/K`` of samples (wind mode):
-        the release rule's memory
+    history : tuple of (f_ext_W, f_contact_W) of the last ``2/K`` of samples (wind mode): the
+        release rule's memory
+    flagged_run : int, consecutive samples (this one included) on which the gating flag was up
     reacquire_until : float, s: the wind filter re-acquires from the force until then (after a
         release), the detectors off
     """
@@ -490,6 +491,7 @@ class ObserverState(NamedTuple):
     rearm_until: float = -math.inf
     history: tuple = ()
     reacquire_until: float = -math.inf
+    flagged_run: int = 0
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -784,8 +786,9 @@ class Observer:
         if usable and not st.valid:
             rearm_until = t + self._rearm_time
         history, reacquire_until = st.history, st.reacquire_until
+        flagged_run = st.flagged_run + 1 if st.contact else 0
         if we is not None:
-            history, release = self._release(history, f_ext, f_c, st.contact)
+            history, release = self._release(history, f_ext, f_c, flagged_run)
             if release:
                 # the contact has ended: its estimate restarts from zero (instead of decaying over
                 # 1/K) and the wind filter re-acquires, from the force, what changed meanwhile
@@ -808,7 +811,7 @@ class Observer:
             R = quat_to_rotmat(held.q_WB if held is not None else np.array([1.0, 0.0, 0.0, 0.0]))
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
         self.state = ObserverState(wrench, wind_state, gate, t0, t, last, pending, wind_pending, aero,
-                                   usable, rearm_until, history, reacquire_until)
+                                   usable, rearm_until, history, reacquire_until, flagged_run)
         self.held_measurement = held if held is not None else meas
         if not valid:
             self.invalid_samples += 1
@@ -820,18 +823,16 @@ class Observer:
                         f_c, m_c, dets, contact, c_pt, c_std, valid, coasting,
                         tuple(ch for ch, g in ok.items() if not g), saturated, model_valid)
 
-    def _release(self, history: tuple, f_ext, f_c, contact: bool) -> tuple[tuple, bool]:
+    def _release(self, history: tuple, f_ext, f_c, flagged_run: int) -> tuple[tuple, bool]:
         """The release rule (wind mode): the history with this sample, and whether a flagged contact
         has ended: flagged throughout the last ``2/K``, over which the external force dropped by at
         least ``release_fraction`` of the contact force estimated at its start (a contact ends in a
         step; wind changes slowly)."""
         n = self._release_n
-        history = (history + ((f_ext, f_c, contact),))[-(n + 1):]
-        if not contact or len(history) <= n:
+        history = (history + ((f_ext, f_c),))[-(n + 1):]
+        if flagged_run <= n:  # flagged throughout the window (n + 1 samples), not a flicker
             return history, False
-        if not all(h[2] for h in history):  # flagged throughout the window, not a flicker
-            return history, False
-        f_old, c_old, _ = history[0]
+        f_old, c_old = history[0]
         c2 = float(c_old @ c_old)
         if c2 <= self._release_floor2:
             return history, False
