@@ -25,11 +25,21 @@ def console(file: IO[str] | None = None, width: int | None = None):
 
 
 def _table_fits(con, table) -> bool:
+    """Whether ``table`` renders within the console's width (rendered, not only measured: a table
+    whose minimum width fits can still lay out wider, and would then be cropped)."""
+    import io
+
+    from rich.cells import cell_len
+    from rich.console import Console
     from rich.measure import Measurement
 
     # measured unclamped: Measurement.get clips to the console's width
     unclamped = con.options.update(max_width=10_000)
-    return Measurement.get(con, unclamped, table).minimum <= con.width
+    if Measurement.get(con, unclamped, table).minimum > con.width:
+        return False
+    probe = Console(file=io.StringIO(), width=con.width, highlight=False, color_system=None)
+    probe.print(table, crop=False)
+    return max((cell_len(line) for line in probe.file.getvalue().splitlines()), default=0) <= con.width
 
 
 def print_scenarios(con, rows: Sequence[Sequence[str]], title: str = "scenarios") -> None:

@@ -34,7 +34,7 @@ def scenario_rows():
     return rows
 
 
-@pytest.mark.parametrize("width", [80, 200])
+@pytest.mark.parametrize("width", [80, 100, 120, 200])  # 100: measured fitting, laid out wider
 def test_scenario_list_keeps_names_and_descriptions_whole(scenario_rows, width):
     text = _render(print_scenarios, width, scenario_rows)
     lines = text.splitlines()
