@@ -75,7 +75,8 @@ def _parquet_frames(path: Path, rows: int, meta: dict) -> Iterator[pd.DataFrame]
 
     def frames():
         try:
-            batches = pf.iter_batches(batch_size=rows)
+            # one thread: the decoder threads each keep an arena (~25 MB), for no gain on a long log
+            batches = pf.iter_batches(batch_size=rows, use_threads=False)
             for b in batches:
                 yield b.to_pandas()
         except LogError:
@@ -175,8 +176,8 @@ class BlockWriter:
 class BlockSpool:
     """Validated blocks kept on disk between two passes over a log (the file is parsed once).
 
-    :meth:`fill` passes the blocks through while writing each to a temporary folder (pickled
-    arrays: read back at disk speed, without parsing or validating again); iterating the spool
+    :meth:`put` writes a block to a temporary folder (pickled arrays: read back at disk speed,
+    without parsing or validating again); iterating the spool
     gives them again, in order. :meth:`close` (or garbage collection) removes the folder.
     """
 
@@ -184,13 +185,11 @@ class BlockSpool:
         self._dir = tempfile.TemporaryDirectory(prefix="aerowrench-blocks-", dir=dir)
         self._paths: list[Path] = []
 
-    def fill(self, blocks) -> Iterator:
-        for blk in blocks:
-            p = Path(self._dir.name) / f"{len(self._paths):06d}.pkl"
-            with open(p, "wb") as fh:
-                pickle.dump(blk, fh, protocol=pickle.HIGHEST_PROTOCOL)
-            self._paths.append(p)
-            yield blk
+    def put(self, blk) -> None:
+        p = Path(self._dir.name) / f"{len(self._paths):06d}.pkl"
+        with open(p, "wb") as fh:
+            pickle.dump(blk, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        self._paths.append(p)
 
     def __iter__(self) -> Iterator:
         for p in self._paths:

@@ -32,6 +32,7 @@ from ..errors import LogError, ParameterError
 from ..observer import Observer, ObserverConfig
 from ..sensors import SensorParams
 from ..vehicle import PRESETS, VehicleParams, get_preset
+from .logstats import LogScan, StreamMetrics
 from .ulog import MASS_NORMALISED_TAG
 
 __all__ = ["OfflineResult", "estimate_log", "run_observer", "sensor_noise_from_log", "identify_log",
@@ -65,17 +66,15 @@ def resolve_vehicle(spec, info: dict) -> VehicleParams:
     return v
 
 
-def _robust_sigma(x: np.ndarray) -> np.ndarray:
-    d = np.diff(x, axis=0)
-    return 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / math.sqrt(2.0)
-
-
 def sensor_noise_from_log(log) -> SensorParams:
-    """White-noise levels of the log's sensors, estimated from first differences (no biases)."""
-    rate = 1.0 / float(np.median(np.diff(log.t)))
-    acc = float(np.mean(_robust_sigma(log.acc_B))) if np.isfinite(log.acc_B).any() else 0.0  # none logged
-    gyr = float(np.mean(_robust_sigma(log.gyro_B)))
-    om = float(np.mean(_robust_sigma(log.omega))) if log.omega is not None else 0.0
+    """White-noise levels of the log's sensors, estimated from first differences (no biases).
+
+    ``log``: a :class:`~aerowrench.io.MeasurementLog` or the :class:`~aerowrench.io.logstats.LogScan`
+    of a streamed one (on at most :data:`~aerowrench.io.logstats.SAMPLE_ROWS` of its differences).
+    """
+    scan = LogScan.of(log)
+    rate = 1.0 / scan.dt_median
+    acc, gyr, om = scan.noise_sigmas()
     return SensorParams(accel_noise_density=acc / math.sqrt(rate), gyro_noise_density=gyr / math.sqrt(rate),
                         omega_noise=om, name="from-log")
 
@@ -84,10 +83,11 @@ def make_observer(log, vehicle: VehicleParams, config: ObserverConfig | None = N
                   aero_model=None) -> Observer:
     """The observer of a log: ``config`` (default :data:`LOG_DEFAULTS`) on the log's clock and noise."""
     cfg = config or LOG_DEFAULTS
-    if len(log) < 2:
+    scan = LogScan.of(log)
+    if len(scan) < 2:
         raise LogError("the log has fewer than 2 samples")
-    dt = float(np.median(np.diff(log.t)))
-    sensors = sensor_noise_from_log(log) if cfg.sensor_params() is None else None
+    dt = scan.dt_median
+    sensors = sensor_noise_from_log(scan) if cfg.sensor_params() is None else None
     # rotor speeds from motor commands (not ESC rpm or a measured column): saturation disarms detection
     commanded = log.meta.get("rotor_source") not in (None, "omega", "esc")
     return Observer(cfg, vehicle, dt=dt, sensors=sensors, aero_model=aero_model, commanded_rotors=commanded)
@@ -152,7 +152,8 @@ def vehicle_warnings(log, vehicle: VehicleParams) -> list[str]:
     - a log shorter than :data:`MIN_CALIBRATION_S`, on which the noise calibration rests on little data.
     """
     out = []
-    dur = float(log.t[-1] - log.t[0]) if len(log) > 1 else 0.0
+    log = LogScan.of(log)  # its rows: every row of a short log, a uniform sample of a long one
+    dur = log.duration
     if dur < MIN_CALIBRATION_S:
         out.append(f"the log lasts {dur:.2f} s: the detectors' noise calibration rests on little data "
                    f"(at least {MIN_CALIBRATION_S:g} s recommended)")
@@ -270,49 +271,6 @@ KEEP_ROWS = 20_000
 FIGURE_ROWS = 20_000
 
 
-@dataclass
-class _CalibrationView:
-    """What the noise calibration and the vehicle checks read of a whole log (kept while it is streamed)."""
-
-    t: np.ndarray
-    acc_B: np.ndarray
-    gyro_B: np.ndarray
-    omega: np.ndarray | None
-    meta: dict
-
-    def __len__(self) -> int:
-        return len(self.t)
-
-
-def _calibration_view(blocks) -> _CalibrationView:
-    parts: dict[str, list] = {"t": [], "acc_B": [], "gyro_B": [], "omega": []}
-    warnings: list[str] = []
-    meta: dict = {}
-    for blk in blocks:
-        for k, v in parts.items():
-            a = getattr(blk, k)
-            # a copy: a block's column may be a view that would keep the whole block alive
-            v.append(None if a is None else np.array(a))
-        warnings += blk.meta.get("warnings", [])
-        meta = meta or dict(blk.meta)
-    meta["warnings"] = list(dict.fromkeys(warnings))
-    if any(o is None for o in parts["omega"]):
-        parts["omega"] = None
-    # one field at a time, its blocks dropped at once (a long log's arrays are not held twice)
-    arrays = {k: None if parts[k] is None else np.concatenate(parts.pop(k)) for k in list(parts)}
-    return _CalibrationView(arrays["t"], arrays["acc_B"], arrays["gyro_B"], arrays["omega"], meta)
-
-
-def _near(t: np.ndarray, times: np.ndarray, width: float, closed: bool = False) -> np.ndarray:
-    """``t`` within ``width`` of any of ``times`` (``< width``, or ``<= width`` when ``closed``)."""
-    if len(times) == 0:
-        return np.zeros(len(t), bool)
-    ts = np.sort(np.asarray(times, dtype=float))
-    i = np.searchsorted(ts, t)
-    d = np.minimum(np.abs(t - ts[np.clip(i - 1, 0, len(ts) - 1)]), np.abs(t - ts[np.clip(i, 0, len(ts) - 1)]))
-    return d <= width if closed else d < width
-
-
 def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: ObserverConfig | None = None,
                  fmt: str = "parquet", figures: bool = True, chunk_rows: int | None = None,
                  keep_rows: int = KEEP_ROWS, *, frame: str | None = None,
@@ -348,7 +306,6 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
     """
     from contextlib import ExitStack
 
-    from ..sim.metrics import edges
     from .chunks import CHUNK_ROWS, BlockSpool, BlockWriter, table_blocks
 
     path = Path(path)
@@ -364,20 +321,24 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
 
         # one parse: pass 1 (calibration) spools the validated blocks, pass 2 (observer) reads them back
         spool = BlockSpool()
-        log = _calibration_view(spool.fill(apply_actuator_model(blk, veh, act) for _, blk in
-                                           table_blocks(path, rows, frame=frame, quat_order=quat_order)))
+        log = LogScan()
+        for _, blk in table_blocks(path, rows, frame=frame, quat_order=quat_order):
+            blk = apply_actuator_model(blk, veh, act)
+            log.add(blk)
+            spool.put(blk)
+            del blk
         blocks = spool.__iter__
     else:
         full, info = read_log_declared(path, frame, quat_order)
         veh = resolve_vehicle(vehicle, info)
         full = apply_actuator_model(full, veh, act)
-        log, spool = full, None
+        log, spool = LogScan.of(full), None
 
         def blocks():
             return iter([full])
 
-    if log.omega is not None and log.omega.shape[1] != veh.n_rotors:
-        raise LogError(f"{path}: the log has {log.omega.shape[1]} rotors, vehicle {veh.name!r} has "
+    if log.n_rotors is not None and log.n_rotors != veh.n_rotors:
+        raise LogError(f"{path}: the log has {log.n_rotors} rotors, vehicle {veh.name!r} has "
                        f"{veh.n_rotors}")
     if len(log) < MIN_SAMPLES:
         raise LogError(f"{path}: {len(log)} samples: at least {MIN_SAMPLES} are needed (the estimators need "
@@ -395,17 +356,14 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
                                  "(identify on a flight with forward flight)")
     obs = make_observer(log, veh, observer, aero_model=aero_model)
     warnings = notes + list(log.meta.get("warnings", [])) + vehicle_warnings(log, veh)
-    t = np.asarray(log.t)
-    N = len(t)
-    dt0 = float(t[1] - t[0])
-    with np.errstate(over="ignore", invalid="ignore"):
-        om2 = (log.omega ** 2).sum(1) if log.omega is not None else np.zeros(N)
-    del log  # a streamed log's calibration arrays
+    N, t_first, t_last, dt0 = len(log), log.t_first, log.t_last, log.t_second - log.t_first
     dt = obs.dt
     W = veh.mass * veh.g
+    stats = StreamMetrics(W, log.omega2_top, dt)
+    del log  # the scan's sampled rows
     step = -(-N // keep_rows)
     fig_step = max(1, N // FIGURE_ROWS)
-    F, contact, landed, px4, wind_sp, cpt, kept, fig = [], [], [], [], [], [], [], []
+    kept, fig = [], []
     obs.reset()
     with ExitStack() as stack:
         writer = None
@@ -426,19 +384,17 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
                             .reset_index(drop=True), est], axis=1)
             df["det_landed_flag"] = lb
             series = getattr(blk, "series", {}) or {}
+            px = None
             if "px4_landed" in series:
                 px = np.asarray(series["px4_landed"], dtype=float)
-                px4.append(px)
                 df["px4_landed"] = px > 0.5
-            F.append(Fb)
-            contact.append(cb)
-            landed.append(lb)
-            if "est_wind_W_x" in est:
-                w = est[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy()
-                wind_sp.append(np.linalg.norm(w, axis=1))
-            if "est_contact_point_B_x" in est:
-                cpt.append(est[["est_contact_point_B_x", "est_contact_point_B_y",
-                                "est_contact_point_B_z"]].to_numpy())
+            with np.errstate(over="ignore", invalid="ignore"):
+                om2 = (blk.omega ** 2).sum(1)
+            wind = (np.linalg.norm(est[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy(), axis=1)
+                    if "est_wind_W_x" in est else None)
+            cp = (est[["est_contact_point_B_x", "est_contact_point_B_y", "est_contact_point_B_z"]].to_numpy()
+                  if "est_contact_point_B_x" in est else None)
+            stats.add(np.asarray(blk.t, dtype=float), Fb, cb, lb, om2, px, wind, cp)
             if writer is not None:
                 writer.write(df)
             # copies: a slice of a block would keep the whole block alive
@@ -447,16 +403,14 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
                 fig.append(df.iloc[(-r0) % fig_step::fig_step].copy())
             r0 += len(blk)
             t_before = float(blk.t[-1])
-            del df, est
+            del df, est, blk
     if spool is not None:
         spool.close()
     df = pd.concat(kept, ignore_index=True) if len(kept) > 1 else kept[0].reset_index(drop=True)
-    F, contact, landed = np.concatenate(F), np.concatenate(contact), np.concatenate(landed)
 
-    fn = np.linalg.norm(F, axis=1) / W
     noise = obs.sensors
     metrics = {
-        "source": str(path), "samples": int(len(t)), "duration_s": float(t[-1] - t[0]),
+        "source": str(path), "samples": int(N), "duration_s": float(t_last - t_first),
         "estimator": obs.config.estimator, "vehicle": veh.name,
         "mass_normalised": (bool(info.get("mass_normalised", False)) if vehicle is None
                             else MASS_NORMALISED_TAG in veh.name),
@@ -466,56 +420,10 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
             "gyro_std_rad_s": noise.gyro_noise_density / math.sqrt(dt), "omega_std": noise.omega_noise},
         "chi2_threshold": obs.chi2_threshold, "false_alarm_rate_per_s": obs.config.false_alarm_rate,
         "min_force_N": obs.min_force, "min_torque_Nm": obs.min_torque,
-        "contact_fraction": float(contact.mean()), "landed_fraction": float(landed.mean()),
         **obs.stats(),
         "warnings": warnings,
     }
-    # steady flight: more than 1 s from any of our contact transitions, not in contact
-    r, f = edges(contact)
-    near = _near(t, t[np.minimum(np.concatenate([r, f]).astype(int), len(t) - 1)], 1.0)
-    steady = ~contact & ~near
-    metrics["steady_flight_s"] = float(steady.sum() * dt)
-    metrics["steady_flight_max_force_frac_weight"] = float(fn[steady].max()) if steady.any() else math.nan
-    metrics["steady_flight_rms_force_frac_weight"] = (float(np.sqrt(np.mean(fn[steady] ** 2)))
-                                                      if steady.any() else math.nan)
-    om2 = np.where(np.isfinite(om2), om2, np.nan)
-    top = np.nanmax(om2) if np.isfinite(om2).any() else 0.0
-    idle = om2 <= 0.05 * top if top > 0 else np.ones(len(t), bool)
-    idle &= ~near
-    metrics["ground_idle_force_frac_weight"] = float(np.median(-F[idle, 2]) / W) if idle.any() else math.nan
-    metrics["ground_idle_contact_fraction"] = float(contact[idle].mean()) if idle.any() else math.nan
-    if wind_sp:
-        sp = np.concatenate(wind_sp)
-        metrics["wind_median_speed_m_s"] = float(np.median(sp))
-        metrics["wind_max_speed_m_s"] = float(np.max(sp))
-    if cpt:
-        c = np.concatenate(cpt)
-        ok = np.all(np.isfinite(c), axis=1)
-        metrics["contact_point_samples"] = int(ok.sum())
-        metrics["contact_point_median_B"] = np.median(c[ok], axis=0).tolist() if ok.any() else None
-
-    if px4:
-        px = np.concatenate(px4)
-        valid = np.isfinite(px)
-        pxb = px > 0.5
-        pr, pf = edges(pxb)
-        ks = [int(k) for k in sorted(np.concatenate([pr, pf])) if 0 < k < len(t)]
-        excl = _near(t, t[ks], 0.5, closed=True)
-        trans = []
-        for k in ks:
-            state = "landed" if pxb[k] else "airborne"
-            # our nearest transition into the same state
-            ours = np.flatnonzero((landed[1:] == pxb[k]) & (landed[:-1] != pxb[k])) + 1
-            j = int(ours[np.argmin(np.abs(t[ours] - t[k]))]) if len(ours) else None
-            trans.append({"px4_state": state, "px4_t_s": float(t[k]),
-                          "ours_t_s": float(t[j]) if j is not None else math.nan,
-                          "delay_s": float(t[j] - t[k]) if j is not None else math.nan})
-        use = valid & ~excl
-        metrics["px4_agreement"] = float(np.mean(landed[use] == pxb[use])) if use.any() else math.nan
-        metrics["transitions"] = trans
-    else:
-        metrics["px4_agreement"] = None
-        metrics["transitions"] = []
+    metrics.update(stats.result())
 
     res = OfflineResult(df, metrics, veh, log_step=step)
     if out_dir is not None:

@@ -911,6 +911,10 @@ def fig_detection(df: pd.DataFrame, title: str | None = None, *,
     return fig
 
 
+#: A 3-D path is drawn through at most this many of its points (:func:`fig_path3d`).
+PATH3D_POINTS = 4000
+
+
 def fig_path3d(df: pd.DataFrame, title: str | None = None) -> Figure:
     """3-D path of one run, actual against reference, drawn with altitude up.
 
@@ -937,6 +941,11 @@ def fig_path3d(df: pd.DataFrame, title: str | None = None) -> Figure:
     p_ref = _vec(df, "ref_p_W")
 
     def enu(a: np.ndarray) -> np.ndarray:  # NED (n, 3) -> plotted (east, north, altitude)
+        # mplot3d projects every vertex in Python objects: a long path is drawn through at most
+        # PATH3D_POINTS of its points (its ends kept), which the eye cannot tell from all of them
+        step = -(-len(a) // PATH3D_POINTS)
+        if step > 1:
+            a = np.concatenate([a[::step], a[-1:]])
         return np.column_stack([a[:, 1], a[:, 0], _altitude(a)])
 
     with matplotlib.rc_context(_RC):
