@@ -14,7 +14,8 @@ the fair figure), median of ``--repeat`` runs after a warm-up that loads numba's
   samples per second, file reading excluded (aim: ≥ 1e6 per second);
 - the whole ``estimate`` (``aerowrench estimate LOG --out DIR``, figures included) of that log written
   as CSV and as Parquet with the package's log writer, each in a fresh process: wall time and the
-  process's peak resident memory (``ru_maxrss``; aim: ≤ 10 s, ≤ 500 MB).
+  process's peak resident memory (``VmHWM``: ``ru_maxrss`` would report the parent's peak, which
+  survives the exec; aim: ≤ 10 s, ≤ 500 MB).
 
 The log is a seed-preset hover at 250 Hz with realistic noise and a 0.3 × weight push for 2 s
 every 100 s; it is written under ``--tmp`` (default: a temporary folder, removed afterwards).
@@ -125,7 +126,9 @@ from aerowrench.cli import main
 rc = main(["estimate", sys.argv[1], "--vehicle", "seed", "--out", sys.argv[2]])
 wall = time.perf_counter() - t0
 ru = resource.getrusage(resource.RUSAGE_SELF)
-print(rc, wall, ru.ru_utime + ru.ru_stime, ru.ru_maxrss / 1024.0)
+# the peak of this process's own memory (VmHWM): ru_maxrss would carry the parent's peak over the exec
+hwm = next(int(x.split()[1]) for x in open("/proc/self/status") if x.startswith("VmHWM")) / 1024.0
+print(rc, wall, ru.ru_utime + ru.ru_stime, hwm)
 """
 
 
