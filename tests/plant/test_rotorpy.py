@@ -85,3 +85,61 @@ def test_rotorpy_log_read_back_gives_the_push(tmp_path):
     before = est.loc[(log.t > 0.3) & (log.t < 1.0), cols].to_numpy().mean(axis=0)
     print("before the push (N):", before)
     np.testing.assert_allclose(before, 0.0, atol=0.03)
+
+
+def test_identified_vertical_aerodynamics_give_the_wind_on_rotorpy(tmp_path):
+    """Identify on RotorPy's calm flights (hover, a circle at 5 m/s), estimate on a held-out hover in
+    6 m/s of steady wind (force-based wind filter on the identified model).
+
+    Hovering in wind the tilted rotors meet the air from below: RotorPy's axial rotor drag (``k_z``)
+    pushes down and its translational lift (``k_h``) up, 0.45 N net at 6 m/s (9 % of the weight).
+    The identified axial drag ``d_z`` and thrust change with inflow ``k_inflow`` carry it. Measured
+    over the last 4 s: the contact flag never up, the contact estimate 0.001 N, the wind speed
+    0.10 m/s high (a 0.17 m/s downdraft: the inflow model's shape is not RotorPy's k_h·V²). With
+    ``d_z = k_inflow = 0`` (in-plane drag only) the filter cannot explain the vertical force: a
+    0.45 N phantom contact, flagged on 85 % of the flight."""
+    from dataclasses import replace
+
+    import pandas as pd
+
+    from aerowrench.io.identify import identify, read_vehicle_bundle, write_vehicle_file
+    from aerowrench.io.offline import sensor_noise_from_log
+    from aerowrench.observer import Observer
+
+    veh = rp.vehicle_from_rotorpy("hummingbird")
+    calm = [rp.fly("hummingbird", 6.0, seed=10),
+            rp.fly("hummingbird", 14.0, trajectory="circle", speed=5.0, radius=6.0, seed=11)]
+    t0 = 0.0
+    for df in calm:
+        df["t"] += t0
+        t0 = float(df["t"].iloc[-1]) + 0.01
+    both = pd.concat(calm, ignore_index=True)
+    both.attrs = dict(calm[0].attrs)
+    res = identify(read_table(rp.write_log(both, tmp_path / "calm.csv")), veh, mass=veh.mass)
+    d = res.drag
+    print("identified d_xy", 0.5 * (d["d_x"] + d["d_y"]), "d_z", d["d_z"], "k_inflow", d["k_inflow"])
+    assert d["d_z"] > 0 and d["k_inflow"] > 0
+    assert d["d_z_ci"] < 0.1 * d["d_z"] and d["k_inflow_ci"] < 0.1 * d["k_inflow"]
+    # the model as the estimator reads it: through the vehicle file identify writes
+    model = read_vehicle_bundle(write_vehicle_file(res.vehicle, tmp_path / "v.toml", identification=res)
+                                ).aero_model()
+    assert (model.d_z, model.k_inflow) == (d["d_z"], d["k_inflow"])
+    log = read_table(rp.write_log(rp.fly("hummingbird", 10.0, wind_W=(6.0, 0.0, 0.0), seed=12),
+                                  tmp_path / "wind.csv"))
+    cfg = ObserverConfig(estimator="hybrid", k_f=5.0, k_m=6.0,
+                         wind={"model": "identified", "method": "force"})
+    out = {}
+    for name, m in (("identified", model), ("in-plane only", replace(model, d_z=0.0, k_inflow=0.0))):
+        obs = Observer(cfg, res.vehicle, dt=0.01, sensors=sensor_noise_from_log(log), aero_model=m)
+        est = run_observer(log, obs)
+        late = log.t >= 6.0
+        w = np.median(est.loc[late, ["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy(), axis=0)
+        fc = np.median(est.loc[late, ["est_f_contact_W_x", "est_f_contact_W_y", "est_f_contact_W_z"]]
+                       .to_numpy(), axis=0)
+        out[name] = (w, float(np.linalg.norm(fc)), float(est["det_contact_flag"].mean()))
+    print("wind (m/s), |contact| (N), flagged fraction:", out)
+    w, fc, flagged = out["identified"]
+    assert flagged == 0.0 and fc < 0.01
+    assert abs(np.linalg.norm(w) - 6.0) < 0.2 and abs(w[2]) < 0.3
+    _, fc0, flagged0 = out["in-plane only"]
+    assert fc0 > 0.35 and flagged0 > 0.7

@@ -811,6 +811,13 @@ def identify(
             inertia["replaced"] = False
             inertia["status"] += f"; not used: {e.reason}"
     drag, drag_status, report = _fit_drag(log, acc, m, v_fwd_min, min_fwd_time, warnings)
+    if drag is not None:
+        lift = _fit_inflow(log, acc, new, drag, m_norm, v_fwd_min, warnings)
+        if lift is not None:
+            drag.update(lift)
+            drag_status += (f"; axial rotor drag d_z = {lift['d_z']:.4g} ± {lift['d_z_ci']:.2g}, "
+                            f"translational lift k_inflow = {lift['k_inflow']:.4g} ± "
+                            f"{lift['k_inflow_ci']:.2g}")
     report["hover_residual_scale"] = residual_rms
     if m_norm:
         notes.append("mass unknown: the identified vehicle has mass 1.0 and k_f = c, so "
@@ -978,6 +985,90 @@ def _fit_drag(log: MeasurementLog, acc, m: float, v_fwd_min: float, min_fwd_time
                  f"{out['k_body_ci']:.2g}"), report
 
 
+#: The inflow fit uses at most this many samples (evenly spread over the usable ones).
+INFLOW_FIT_ROWS = 20_000
+
+
+def _fit_inflow(log: MeasurementLog, acc, vehicle: VehicleParams, drag: dict, m_norm: bool,
+                v_fwd_min: float, warnings, rho: float = 1.225) -> dict | None:
+    """Axial rotor drag and translational lift from calm-air flight: ``d_z`` and ``k_inflow`` (robust).
+
+    In calm air the airspeed is the ground velocity. Along the body z axis the specific force
+    beyond the nominal thrust, ``m a_z + k_f Σϖ²`` (N), is the model's aerodynamic z force
+    (:class:`~aerowrench.aero.model.EstimatorAeroModel`): axial rotor drag ``-Σ|ϖ_i| d_z v_z`` (in
+    forward flight the tilted rotors meet the air from below), the thrust change ``-(T_i - k_f
+    ϖ_i²)`` with ``T_i`` from momentum theory (the induced velocity drops in forward flight: the
+    thrust at a given rotor speed rises) and the body drag just fitted. ``d_z, k_inflow >= 0``
+    are fitted on it by robust least squares (scipy, soft L1); the 95 % intervals come from the
+    Jacobian at the solution. Needs the mass (the induced velocity depends on the thrust in N) and
+    both hover and forward flight; returns the fit's keys for the drag dict (``d_z``,
+    ``k_inflow``, each with ``_std`` and ``_ci``, ``inflow_samples``, ``inflow_residual_scale``)
+    or None.
+    """
+    from dataclasses import replace
+
+    from scipy.optimize import least_squares
+
+    from ..aero.model import EstimatorAeroModel
+    from ..rotations import quat_to_rotmat
+
+    if m_norm:
+        warnings.append("axial drag and translational lift: not identified without the mass (momentum "
+                        "theory needs the thrust in N); give --mass")
+        return None
+    finite = np.all(np.isfinite(log.v_W), axis=1) & np.all(np.isfinite(log.q_WB), axis=1)
+    air, _ = _airborne(log)
+    with np.errstate(over="ignore", invalid="ignore"):
+        s2 = np.sum(np.square(log.omega), axis=1)
+    use = air & finite & np.isfinite(s2) & np.isfinite(acc[:, 2])
+    idx = np.flatnonzero(use)
+    if len(idx) > INFLOW_FIT_ROWS:
+        idx = idx[np.linspace(0, len(idx) - 1, INFLOW_FIT_ROWS).astype(int)]
+    R = quat_to_rotmat(log.q_WB[idx])
+    v_B = np.einsum("nji,nj->ni", R, log.v_W[idx])
+    vh = np.linalg.norm(v_B[:, :2], axis=1)
+    if (vh > v_fwd_min).sum() < 20 or (vh <= v_fwd_min).sum() < 20:
+        warnings.append("axial drag and translational lift: the flight needs both hover and forward flight; "
+                        "not identified")
+        return None
+    d_xy = max(0.5 * (drag["d_x"] + drag["d_y"]), 0.0)
+    model = EstimatorAeroModel(
+        vehicle=vehicle.name, rho=rho, k_f=vehicle.k_f, rotor_area=vehicle.rotor_area,
+        rotor_positions=vehicle.r_B, d_xy=d_xy, d_z=0.0, cd_area=2.0 * max(drag["k_body"], 0.0) / rho,
+        k_inflow=0.0, eta=1.0, p_idle=0.0)
+    om = np.abs(log.omega[idx])
+    y = vehicle.mass * acc[idx, 2] + vehicle.k_f * s2[idx]
+    # each parameter in units of its natural size, so that the fit works near 1: d_z against the
+    # in-plane rotor drag, k_inflow against k_f·ϖ_h/v_h0 (its size when the inflow term matters)
+    w_h = float(np.median(np.sqrt(s2[idx] / vehicle.n_rotors)))
+    v_h0 = math.sqrt(vehicle.k_f * w_h**2 / (2.0 * rho * vehicle.rotor_area))
+    units = np.array([d_xy if d_xy > 0 else vehicle.k_f * w_h / 10.0, vehicle.k_f * w_h / max(v_h0, 1e-9)])
+
+    def res(x):
+        m = replace(model, d_z=float(x[0] * units[0]))
+        return m._evaluate(om, v_B, k_inflow=float(x[1] * units[1]))["force_B"][:, 2] - y
+
+    r0 = res([0.0, 0.0])
+    scale = 1.4826 * float(np.median(np.abs(r0 - np.median(r0)))) or 1e-6
+    sol = least_squares(res, [0.5, 0.1], bounds=([0.0, 0.0], [100.0, 10.0]), loss="soft_l1", f_scale=scale,
+                        method="trf")
+    r = sol.fun
+    scale = 1.4826 * float(np.median(np.abs(r - np.median(r)))) or scale
+    try:
+        cov = scale**2 * np.linalg.inv(sol.jac.T @ sol.jac)
+    except np.linalg.LinAlgError:
+        cov = np.full((2, 2), np.inf)
+    out = {"inflow_samples": int(len(idx)), "inflow_residual_scale": scale}
+    for j, key in enumerate(("d_z", "k_inflow")):
+        val = float(sol.x[j] * units[j])
+        std = float(math.sqrt(max(cov[j, j], 0.0)) * units[j])
+        out[key], out[f"{key}_std"], out[f"{key}_ci"] = val, std, 1.96 * std
+        if not (val > 0 and 1.96 * std < EXCITATION_REL_CI * val):
+            warnings.append(f"{key}: not excited by the flight (95 % interval ±{1.96 * std:.3g} for "
+                            f"{val:.3g}); largest horizontal speed {float(vh.max()):.1f} m/s")
+    return out
+
+
 def _speed_report(report: dict, vh, a_xy, pred_xy, width: float = 1.0) -> None:
     """Binned medians of the horizontal residuals against horizontal speed (the fit report)."""
     if len(vh) == 0:
@@ -1107,7 +1198,8 @@ def aero_table(result: IdentificationResult, rho: float = 1.225) -> dict | None:
     """The ``[aero]`` table of an identification: rotor and body drag as the estimator's model reads them.
 
     ``d_xy`` is the mean of ``d_x`` and ``d_y`` (rotor drag per rotor speed and airspeed), ``cd_area``
-    ``= 2·k_body/rho``; ``d_z``, ``k_inflow`` and the power terms are not identified (0, power
+    ``= 2·k_body/rho``, ``d_z`` (axial rotor drag) and ``k_inflow`` (thrust change with inflow:
+    translational lift) where identified, else 0; the power terms are not identified (power
     unused). None when the drag was not identified.
     """
     d = result.drag
@@ -1117,8 +1209,10 @@ def aero_table(result: IdentificationResult, rho: float = 1.225) -> dict | None:
     k_body = max(d["k_body"], 0.0)
     return {"rho": float(rho), "d_xy": float(d_xy),
             "d_xy_ci": 0.5 * float(math.hypot(d["d_x_ci"], d["d_y_ci"])),
-            "d_z": 0.0, "cd_area": 2.0 * k_body / rho, "cd_area_ci": 2.0 * float(d["k_body_ci"]) / rho,
-            "k_inflow": 0.0, "eta": 1.0, "p_idle": 0.0, "power_identified": False,
+            "d_z": float(d.get("d_z", 0.0)), "d_z_ci": float(d.get("d_z_ci", 0.0)),
+            "cd_area": 2.0 * k_body / rho, "cd_area_ci": 2.0 * float(d["k_body_ci"]) / rho,
+            "k_inflow": float(d.get("k_inflow", 0.0)), "k_inflow_ci": float(d.get("k_inflow_ci", 0.0)),
+            "eta": 1.0, "p_idle": 0.0, "power_identified": False,
             "source": "identified from calm-air flight (airspeed = ground velocity)"}
 
 
