@@ -2,25 +2,31 @@
 
 Usage::
 
-    python benchmarks/bench_closed_loop.py [--out FILE.json]
-                                           [--duration 20] [--repeat 3]
+    python benchmarks/bench_closed_loop.py [--out FILE.json] [--duration 20] [--repeat 3]
+                                           [--batch 1000] [--batch-duration 2]
+                                           [--rotorpy-duration 10] [--no-rotorpy]
 
-Measures, after a JIT warm-up (the numba plant kernel compiles once and is cached):
+The flight: the seed preset (0.5 kg) hovering at 1 m, pushed at the CoM by 25 % of its weight
+(1.23 N, world x) from 1 s (a quarter of a shorter flight) to half the flight; 1 kHz physics,
+100 Hz control, hybrid estimator, realistic sensors, seed and chi-square detectors; with wind
+estimation off (calm air) and on (3 m/s steady wind, the fusion wind filter, five detectors).
+Measured, after a JIT warm-up (the numba kernels compile once and are cached on disk), as the
+median of ``--repeat`` runs, in CPU and wall time:
 
-- the full closed loop through :func:`aerowrench.sim.harness.simulate` on a seed-preset
-  hover with a 5 N push (1 kHz physics, 100 Hz control, hybrid estimator, realistic
-  sensors): microseconds per physics step and per control step, and the real-time factor
-  (simulated seconds per wall-clock second). The loop time is ``SimResult.info
-  ["wall_time_s"]``, which excludes the one-off noise calibration of the chi-square
-  detector (reported separately);
-- each estimator's ``update`` on one :class:`~aerowrench.sensors.Measurement` (timeit);
-- the plant alone: one control period of 10 physics steps through
-  :class:`~aerowrench.plant.dynamics.RigidBodyPlant` (per physics step, Python call included),
-  and the bare kernel over many steps in one call;
-- the sensor model, the controller and the two detectors, one call each (timeit).
+- the compiled closed loop (:func:`aerowrench.sim.simulate` with ``compiled=True``,
+  :mod:`aerowrench.sim.compiled`): the whole call (log and metrics included) and the kernel alone;
+- the same flight on the Python path (the readable reference), and the speed-up;
+- RotorPy (optional extra) flying its ``hummingbird`` (0.5 kg) on the same flight (same push and
+  wind, its SE(3) controller, its defaults: ``solve_ivp`` per 10 ms step) in this process, and
+  aerowrench's speed against it per simulated second;
+- a batch: ``--batch`` vehicles (different seeds, pushes and masses) in one
+  :func:`aerowrench.sim.compiled.simulate_batch` call on every core: vehicle-physics-steps per
+  second, kernel alone and whole call;
+- the Python path's parts (each estimator's ``update``, the sensor model, the controller, the
+  detectors, the observer step, the plant), one call each (timeit).
 
-Aim (issue 2): the full closed loop at 1 kHz physics runs at least 20x faster than real time.
-Prints a table and writes the figures as JSON (atomically: write, then rename).
+Prints a table; writes the figures as JSON only with ``--out`` (atomically: write, then rename).
+Figures depend on the machine and on what else runs on it: say which when quoting them.
 """
 
 from __future__ import annotations
@@ -40,6 +46,12 @@ from pathlib import Path
 import numpy as np
 
 AIM_REALTIME_FACTOR = 20.0
+#: the push, as a fraction of the vehicle's weight
+PUSH_FRACTION = 0.25
+#: aims of the compiled loop: real-time factor, speed against RotorPy, batch vehicle-physics-steps/s
+AIM_COMPILED_REALTIME = 500.0
+AIM_ROTORPY_RATIO = 100.0
+AIM_BATCH_STEPS_PER_S = 1e6
 
 
 def write_json_atomic(path: Path, obj) -> None:
@@ -76,7 +88,7 @@ def bench(duration: float, repeat: int) -> dict:
     v = SEED
     dt_p, dt_c = 1e-3, 1e-2
     S = int(round(dt_c / dt_p))
-    push = [PointForce((5.0, 0.0, 0.0), profile=Box(1.0, duration / 2), kind="wind")]
+    push = [PointForce((PUSH_FRACTION * v.mass * v.g, 0.0, 0.0), profile=Box(1.0, duration / 2), kind="wind")]
     cfg = SimConfig(duration=duration, dt_physics=dt_p, dt_control=dt_c,
                     observer=ObserverConfig(estimator="hybrid"), sensors=REALISTIC, seed=0)
 
@@ -155,7 +167,7 @@ def bench(duration: float, repeat: int) -> dict:
         "benchmark": "closed_loop",
         "scenario": {
             "vehicle": v.name, "trajectory": "hover", "duration_s": duration,
-            "disturbance": "5 N world-x push at the CoM from 1 s to duration/2",
+            "disturbance": f"{PUSH_FRACTION:.0%} of the weight, world x, at the CoM from 1 s to duration/2",
             "dt_physics_s": dt_p, "dt_control_s": dt_c, "estimator": cfg.estimator,
             "sensors": cfg.sensors.name, "detectors": ["seed", "chi2"],
         },
@@ -187,6 +199,133 @@ def bench(duration: float, repeat: int) -> dict:
     }
 
 
+def _timed(fn):
+    """(result, wall s, CPU s) of one call."""
+    w0, c0 = time.perf_counter(), time.process_time()
+    out = fn()
+    return out, time.perf_counter() - w0, time.process_time() - c0
+
+
+def _flight(v, duration: float, wind: bool):
+    """The benchmark flight's simulate arguments (module doc), wind estimation on or off."""
+    from aerowrench.aero.wind import ConstantWind
+    from aerowrench.contact.detection import calibrate_noise
+    from aerowrench.control.trajectories import Hover
+    from aerowrench.observer import ObserverConfig
+    from aerowrench.plant.disturbances import Box, PointForce
+    from aerowrench.sensors import REALISTIC
+    from aerowrench.sim.harness import SimConfig
+
+    ocfg = ObserverConfig(estimator="hybrid", wind={"model": "seed"} if wind else None)
+    cfg = SimConfig(duration=duration, observer=ocfg, sensors=REALISTIC, seed=0)
+    f = PUSH_FRACTION * v.mass * v.g
+    push = [PointForce((f, 0.0, 0.0), profile=Box(min(1.0, duration / 4), duration / 2), kind="contact")]
+    cov = calibrate_noise("hybrid", v, REALISTIC, cfg.estimator_gains, cfg.dt_control)
+    return dict(vehicle=v, trajectory=Hover((0.0, 0.0, -1.0)), disturbances=push, config=cfg,
+                noise_covariance=cov, wind=ConstantWind(3.0, 0.0) if wind else None)
+
+
+def bench_compiled(duration: float, repeat: int) -> dict:
+    """The compiled loop and the Python path on the benchmark flight, wind estimation off and on."""
+    from aerowrench.sim.harness import simulate
+    from aerowrench.vehicle import SEED
+
+    out = {}
+    for wind in (False, True):
+        kw = _flight(SEED, duration, wind)
+        short = dict(kw, config=dataclasses.replace(kw["config"], duration=1.0))
+        simulate(**short, compiled=True)  # compile (or load the cache)
+        runs = [_timed(lambda kw=kw: simulate(**kw, compiled=True)) for _ in range(repeat)]
+        r = runs[-1][0]
+        py = [_timed(lambda kw=kw: simulate(**kw)) for _ in range(repeat)]
+        dev = np.linalg.norm(r.log[[f"true_p_W_{c}" for c in "xyz"]].to_numpy()
+                             - r.log[[f"ref_p_W_{c}" for c in "xyz"]].to_numpy(), axis=1)
+        K, S = r.info["steps"], r.info["substeps"]
+        wall = statistics.median(x[1] for x in runs)
+        cpu = statistics.median(x[2] for x in runs)
+        py_wall = statistics.median(x[1] for x in py)
+        py_cpu = statistics.median(x[2] for x in py)
+        out["wind" if wind else "calm"] = {
+            "wall_s": [x[1] for x in runs], "cpu_s": [x[2] for x in runs],
+            "kernel_wall_s": [x[0].info["wall_time_s"] for x in runs],
+            "median_wall_s": wall, "median_cpu_s": cpu,
+            "realtime_factor_wall": duration / wall, "realtime_factor_cpu": duration / cpu,
+            "realtime_factor_kernel": duration / statistics.median(x[0].info["wall_time_s"] for x in runs),
+            "us_per_physics_step_cpu": cpu / (K * S) * 1e6,
+            "python_median_wall_s": py_wall, "python_median_cpu_s": py_cpu,
+            "speedup_vs_python_cpu": py_cpu / cpu,
+            "cpu_s_per_simulated_s": cpu / duration,
+            "max_position_error_m": float(dev.max()),
+            "detectors": list(r.info["observer"]["detectors"]),
+        }
+    return out
+
+
+def bench_rotorpy(duration: float, repeat: int) -> dict | None:
+    """RotorPy's hummingbird on the same flight (its defaults), wind off and on; None without RotorPy."""
+    try:
+        from aerowrench.plant.rotorpy import Push, fly, rotorpy_params
+        rotorpy_params("hummingbird")
+    except Exception:  # the optional extra is not installed
+        return None
+    m = float(rotorpy_params("hummingbird")["mass"])
+    push = [Push(min(1.0, duration / 4), duration / 2, (PUSH_FRACTION * m * 9.81, 0.0, 0.0))]
+    out = {}
+    for wind in (False, True):
+        w = (-3.0, 0.0, 0.0) if wind else (0.0, 0.0, 0.0)  # ConstantWind(3.0, 0.0): from the north
+        fly("hummingbird", 0.5, pushes=(), wind_W=w)  # imports and first calls
+        runs = [_timed(lambda w=w: fly("hummingbird", duration, pushes=push, wind_W=w))
+                for _ in range(repeat)]
+        log = runs[-1][0]
+        out["wind" if wind else "calm"] = {
+            "wall_s": [x[1] for x in runs], "cpu_s": [x[2] for x in runs],
+            "median_wall_s": statistics.median(x[1] for x in runs),
+            "median_cpu_s": statistics.median(x[2] for x in runs),
+            "cpu_s_per_simulated_s": statistics.median(x[2] for x in runs) / duration,
+            "max_position_error_m": float(np.abs(log[[f"meas_p_W_{c}" for c in "xyz"]].to_numpy()
+                                                 - np.array([0.0, 0.0, 1.0])).max()),
+        }
+    return out
+
+
+def bench_batch(n_vehicles: int, duration: float) -> dict:
+    """``n_vehicles`` different vehicles (seed, push, mass) in one simulate_batch call on every core."""
+    from aerowrench.sim import compiled
+    from aerowrench.vehicle import SEED
+
+    base = _flight(SEED, duration, False)
+    rng = np.random.default_rng(0)
+    runs = []
+    for i in range(n_vehicles):
+        veh = dataclasses.replace(SEED, mass=SEED.mass * float(rng.uniform(0.9, 1.1)))
+        from aerowrench.plant.disturbances import Box, PointForce
+
+        f = PUSH_FRACTION * veh.mass * veh.g * float(rng.uniform(0.5, 1.0))
+        push = [PointForce((f, 0.0, 0.0), profile=Box(float(rng.uniform(0.2, duration / 2)), duration),
+                           kind="contact")]
+        runs.append(dict(base, vehicle=veh, disturbances=push, estimator_vehicle=veh,
+                         config=dataclasses.replace(base["config"], seed=i)))
+    compiled.simulate_batch(runs[:2])  # compile (or load the cache)
+    walls = []
+    orig = compiled._run_group
+
+    def timed_group(*a, **k):  # the kernel calls' own wall time
+        r = orig(*a, **k)
+        walls.append(r[2])
+        return r
+
+    compiled._run_group = timed_group
+    try:
+        res, wall, cpu = _timed(lambda: compiled.simulate_batch(runs, threads=None))
+    finally:
+        compiled._run_group = orig
+    steps = sum(r.info["steps"] * r.info["substeps"] for r in res)
+    return {"vehicles": n_vehicles, "duration_s": duration, "vehicle_physics_steps": steps,
+            "threads": os.cpu_count(), "wall_s": wall, "cpu_s": cpu, "kernel_wall_s": sum(walls),
+            "steps_per_s_kernel": steps / sum(walls), "steps_per_s_wall": steps / wall,
+            "steps_per_s_cpu": steps / cpu}
+
+
 def print_table(res: dict) -> None:
     rows = [
         ("closed loop, per physics step (1 kHz)", f"{res['closed_loop_us_per_physics_step']:.2f} µs"),
@@ -196,6 +335,43 @@ def print_table(res: dict) -> None:
          f"{'met' if res['meets_aim'] else 'NOT met'})"),
         ("real-time factor (best)", f"{res['realtime_factor_best']:.1f}x"),
     ]
+    rows[0:0] = [("Python path (reference):", "")]
+    comp, rp, batch = res.get("compiled") or {}, res.get("rotorpy"), res.get("batch")
+
+    def met(x, aim):
+        return f"(aim >= {aim:.3g}: {'met' if x >= aim else 'NOT met'})"
+
+    for key, label in (("calm", "wind est. off"), ("wind", "wind est. on, 3 m/s")):
+        c = comp.get(key)
+        if c is None:
+            continue
+        rtf = c["realtime_factor_cpu"]
+        rows += [
+            (f"compiled, {label}: real-time factor, whole call (CPU / wall)",
+             f"{rtf:.0f}x / {c['realtime_factor_wall']:.0f}x  {met(rtf, AIM_COMPILED_REALTIME)}"),
+            (f"compiled, {label}: real-time factor, kernel alone", f"{c['realtime_factor_kernel']:.0f}x"),
+            (f"compiled, {label}: CPU per physics step", f"{c['us_per_physics_step_cpu']:.3f} µs"),
+            (f"compiled, {label}: speed-up on the Python path (CPU)", f"{c['speedup_vs_python_cpu']:.0f}x"),
+            (f"compiled, {label}: largest position error", f"{c['max_position_error_m']:.3f} m"),
+        ]
+        if rp is not None and key in rp:
+            r = rp[key]
+            ratio = r["cpu_s_per_simulated_s"] / c["cpu_s_per_simulated_s"]
+            wall = r["median_wall_s"] / res["rotorpy_duration_s"]
+            rows += [
+                (f"RotorPy hummingbird, {label}: per simulated s, CPU (wall)",
+                 f"{r['cpu_s_per_simulated_s'] * 1e3:.0f} ms ({wall * 1e3:.0f} ms)"),
+                (f"aerowrench compiled vs RotorPy, {label} (CPU)",
+                 f"{ratio:.0f}x faster  {met(ratio, AIM_ROTORPY_RATIO)}"),
+            ]
+    if batch is not None:
+        head = f"batch, {batch['vehicles']} vehicles × {batch['duration_s']:g} s, {batch['threads']} threads"
+        rows += [
+            (f"{head}: vehicle-physics-steps/s, kernel", f"{batch['steps_per_s_kernel']:.3g}"),
+            (f"{head}: the same, whole call (wall / CPU)",
+             f"{batch['steps_per_s_wall']:.3g} / {batch['steps_per_s_cpu']:.3g}  "
+             f"{met(batch['steps_per_s_wall'], AIM_BATCH_STEPS_PER_S)}"),
+        ]
     rows += [(f"estimator update: {k}", f"{u:.1f} µs") for k, u in res["estimator_update_us"].items()]
     rows += [
         ("controller step", f"{res['controller_step_us']:.1f} µs"),
@@ -229,10 +405,18 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="JSON output path (default: none written)")
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=3, help="closed-loop runs (median reported)")
+    ap.add_argument("--batch", type=int, default=1000, help="vehicles of the batch row (0: none)")
+    ap.add_argument("--batch-duration", type=float, default=2.0, help="simulated seconds per batch vehicle")
+    ap.add_argument("--rotorpy-duration", type=float, default=10.0, help="simulated seconds per RotorPy run")
+    ap.add_argument("--no-rotorpy", action="store_true", help="skip the RotorPy comparison")
     a = ap.parse_args(argv)
     if a.duration <= 1.0 or a.repeat < 1:
         ap.error("--duration must be > 1 s and --repeat >= 1")
     res = bench(a.duration, a.repeat)
+    res["compiled"] = bench_compiled(a.duration, a.repeat)
+    res["rotorpy"] = None if a.no_rotorpy else bench_rotorpy(a.rotorpy_duration, a.repeat)
+    res["rotorpy_duration_s"] = a.rotorpy_duration
+    res["batch"] = bench_batch(a.batch, a.batch_duration) if a.batch > 0 else None
     print_table(res)
     if a.out is not None:
         write_json_atomic(a.out, res)

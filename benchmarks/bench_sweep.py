@@ -5,7 +5,10 @@ output in a temporary folder outside the checkout), then the same with ``--sched
 cluster started beside it as separate processes (``dask scheduler`` and ``dask worker
 --nworkers W --nthreads 1`` on loopback; its start-up is not counted). Throughput is in
 vehicle-physics-steps per wall second: ``runs × duration / dt_physics / wall``; the median of
-``--repeat`` sweeps each. Needs the ``dask`` extra for the cluster row (skipped without it).
+``--repeat`` sweeps each. Needs the ``dask`` extra for the cluster row (skipped without it). Two
+more rows run :func:`~aerowrench.experiments.sweep.run_sweep` in this process, its chunks as
+compiled batches (the default, what the command runs) and run by run on the Python path
+(``compiled=False``, the sweeps before the compiled loop): the speed-up of the compiled loop.
 
     python benchmarks/bench_sweep.py [--runs 8] [--workers 2] [--repeat 3] [--json]
 """
@@ -35,6 +38,15 @@ def _sweep(args: list[str], out: Path) -> float:
     if r.returncode != 0:
         raise SystemExit(f"bench_sweep: {' '.join(cmd)} failed ({r.returncode}): {r.stderr.strip()}")
     return wall
+
+
+def _in_process(scenario: str, runs: int, workers: int, compiled: bool) -> float:
+    """Wall seconds of one :func:`run_sweep` in this process (no output written)."""
+    from aerowrench.experiments.sweep import run_sweep
+
+    t0 = time.perf_counter()
+    run_sweep(scenario, runs, None, workers=workers, compiled=compiled)
+    return time.perf_counter() - t0
 
 
 class _Cluster:
@@ -84,6 +96,10 @@ def main() -> None:
         tmp = Path(td)
         walls = [_sweep(base, tmp / f"local{k}") for k in range(a.repeat)]
         rows.append({"where": f"local processes (--workers {a.workers})", "walls_s": walls})
+        for compiled in (False, True):  # run_sweep in this process: each chunk as one batch, or run by run
+            walls = [_in_process(a.scenario, a.runs, a.workers, compiled) for _ in range(a.repeat)]
+            how = "compiled batches" if compiled else "Python path, run by run"
+            rows.append({"where": f"run_sweep, {how} ({a.workers} processes)", "walls_s": walls})
         try:
             import distributed  # noqa: F401
         except ImportError:
@@ -108,10 +124,10 @@ def main() -> None:
         return
     print(f"sweep {a.scenario}: {a.runs} runs × {sc.sim.duration:g} s at dt_physics {sc.sim.dt_physics:g} s "
           f"= {steps:,} vehicle-steps; wall of the whole command, median of {a.repeat}")
-    print(f"{'where':<48} {'wall (s)':>9} {'vehicle-steps/s':>16}")
+    print(f"{'where':<60} {'wall (s)':>9} {'vehicle-steps/s':>16}")
     for r in rows:
         if r["walls_s"]:
-            print(f"{r['where']:<48} {r['median_wall_s']:>9.2f} {r['vehicle_steps_per_s']:>16,.0f}")
+            print(f"{r['where']:<60} {r['median_wall_s']:>9.2f} {r['vehicle_steps_per_s']:>16,.0f}")
         else:
             print(r["where"])
 

@@ -167,7 +167,20 @@ class SensorModel:
     n_rotors : int
     seed : int
         Seed of the noise generator; biases are drawn at construction.
+
+    Notes
+    -----
+    The white noise is drawn up front, in blocks of :attr:`BLOCK` samples, from two seeded streams:
+    one row of ``15 + n`` standard normals per sample (accelerometer, gyroscope, position, velocity,
+    attitude, rotor speeds, in that order) and, from a stream of its own, one row of ``n`` for the
+    motor powers. :meth:`draw` hands out the rows of the next samples at once (what the compiled
+    closed loop, :mod:`aerowrench.sim.compiled`, reads); :meth:`measure` takes one row per sample
+    from the same blocks, so both see the same numbers. A stream gives the same numbers however it
+    is cut into blocks.
     """
+
+    #: samples of noise drawn at a time
+    BLOCK = 512
 
     def __init__(self, params: SensorParams, n_rotors: int, seed: int = 0):
         self.params = params
@@ -178,6 +191,36 @@ class SensorModel:
         self.acc_bias = self.rng.normal(0.0, params.accel_bias, 3)
         self.gyro_bias = self.rng.normal(0.0, params.gyro_bias, 3)
         self._held = {}
+        self._blocks = [np.empty((0, 15 + n_rotors)), np.empty((0, n_rotors))]
+        self._pos = [0, 0]
+
+    def _rows(self, stream: int, count: int) -> np.ndarray:
+        """The next ``count`` rows of a noise stream (0: white noise, 1: power), refilled in blocks."""
+        buf, i = self._blocks[stream], self._pos[stream]
+        if i + count > buf.shape[0]:
+            rng = self.rng if stream == 0 else self.power_rng
+            fresh = rng.standard_normal((max(count, self.BLOCK), buf.shape[1]))
+            buf, i = np.concatenate([buf[i:], fresh]), 0
+            self._blocks[stream] = buf
+        self._pos[stream] = i + count
+        return buf[i:i + count]
+
+    def draw(self, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
+        """The standard-normal noise of the next ``n_samples`` samples, drawn up front.
+
+        Returns
+        -------
+        white : (n_samples, 15 + n) the rows :meth:`measure` would take (accelerometer 0:3, gyroscope
+            3:6, position 6:9, velocity 9:12, attitude 12:15, rotor speeds 15:), scaled there by the
+            per-sample standard deviations
+        power : (n_samples, n) the motor-power rows (used where power is measured)
+
+        With perfect sensors (:attr:`SensorParams.is_perfect`) nothing is drawn (zeros), as
+        :meth:`measure` draws nothing then.
+        """
+        if self.params.is_perfect:
+            return np.zeros((n_samples, 15 + self.n_rotors)), np.zeros((n_samples, self.n_rotors))
+        return self._rows(0, n_samples).copy(), self._rows(1, n_samples).copy()
 
     def _hold(self, key: str, rate: float, t: float, value):
         """Zero-order hold of a telemetry channel sampled at ``rate`` Hz (0: every call)."""
@@ -233,13 +276,13 @@ class SensorModel:
                                self._hold("power", p.power_rate_hz, t,
                                           None if power is None else np.array(power, dtype=float)))
         s = p.sample_std(dt)
-        n = self.rng.standard_normal(15 + self.n_rotors)
+        n = self._rows(0, 1)[0]
         q = quat_mul(q_WB, quat_exp(s["att"] * n[12:15]))
         P = None
         if power is not None:
             power = np.asarray(power, dtype=float)
             sd = np.sqrt((p.power_noise_rel * power) ** 2 + p.power_noise_abs**2)
-            P = power + sd * self.power_rng.standard_normal(power.shape)
+            P = power + sd * self._rows(1, 1)[0]
         return Measurement(
             t,
             acc_B + self.acc_bias + s["acc"] * n[0:3],

@@ -155,15 +155,36 @@ def controller_step(
 
 
 class TrackingController:
-    """Stateful wrapper of :func:`controller_step` (it holds no state but its parameters)."""
+    """Stateful wrapper of :func:`controller_step` (it holds no state but its parameters).
+
+    One vehicle's step (1-D inputs) runs the compiled transcription of :func:`controller_step`,
+    :func:`aerowrench.sim.compiled.controller_kernel`, the controller the compiled closed loop
+    flies (tests/sim/test_compiled_loop.py checks the two agree to 1e-12); batched inputs run
+    :func:`controller_step` itself.
+    """
 
     def __init__(self, vehicle: VehicleParams, gains: ControllerGains = SEED_GAINS):
         self.vehicle = vehicle
         self.gains = gains
+        self._compiled = None
 
     def __call__(self, ref, meas, f_hat_W, m_hat_B):
         """``ref`` is ``(p_d, v_d, a_d, yaw_d)``; returns ``(thrust, m_B, omega_cmd)``."""
         p_d, v_d, a_d, yaw_d = ref
+        if np.ndim(meas.p_W) == 1 and np.ndim(yaw_d) == 0:
+            if self._compiled is None:
+                from ..sim.compiled import controller_kernel, controller_params
+
+                v = self.vehicle
+                self._compiled = (controller_kernel, controller_params(v, self.gains),
+                                  np.ascontiguousarray(v.J, dtype=float),
+                                  np.ascontiguousarray(v.allocation_pinv, dtype=float))
+            kernel, cp, J, Ainv = self._compiled
+            m_B, om = np.empty(3), np.empty(self.vehicle.n_rotors)
+            a = [np.ascontiguousarray(x, dtype=float) for x in (p_d, v_d, a_d, meas.p_W, meas.v_W, meas.q_WB,
+                                                                  meas.gyro_B, f_hat_W, m_hat_B)]
+            T = kernel(a[0], a[1], a[2], float(yaw_d), *a[3:], cp, J, Ainv, m_B, om)
+            return T, m_B, om
         T, m_B, om, _ = controller_step(p_d, v_d, a_d, yaw_d, meas.p_W, meas.v_W, meas.q_WB,
                                         meas.gyro_B, f_hat_W, m_hat_B, self.vehicle, self.gains)
         return T, m_B, om

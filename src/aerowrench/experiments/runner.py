@@ -10,7 +10,7 @@ from ..atomic import atomic_dir, check_output_dir, write_frame, write_json
 from ..sim.harness import SimResult, simulate
 from .scenarios import Scenario, find_scenario, list_scenarios, load_scenario
 
-__all__ = ["RunOutput", "run_scenario", "evaluate_checks", "write_run", "paper_scenarios"]
+__all__ = ["RunOutput", "run_scenario", "scenario_run", "evaluate_checks", "write_run", "paper_scenarios"]
 
 
 @dataclass
@@ -98,23 +98,34 @@ def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | 
     sc = path_or_name if isinstance(path_or_name, Scenario) else load_scenario(find_scenario(path_or_name))
     if out_dir is not None:
         check_output_dir(out_dir)  # before the simulation, not after
+    sc, run = scenario_run(sc, estimator=estimator, seed=seed, log_physics=log_physics, plant=plant,
+                           **overrides)
+    cfg = run["config"]
+    res = simulate(**run, progress=progress)
+    checks = evaluate_checks(sc, res.metrics, detector="contact" if cfg.observer.wind is not None else "chi2")
+    files = write_run(sc, res, checks, out_dir, fmt, figures) if out_dir is not None else {}
+    return RunOutput(sc, res, checks, out_dir, files)
+
+
+def scenario_run(sc: Scenario, *, estimator: str | None = None, seed: int | None = None,
+                 log_physics: bool = False, plant: str | None = None, **overrides) -> tuple[Scenario, dict]:
+    """The scenario (with its seed) and the keyword arguments of :func:`~aerowrench.sim.simulate`
+    that fly it (what :func:`run_scenario` flies; sweeps hand many of them to
+    :func:`~aerowrench.sim.compiled.simulate_batch`)."""
     if seed is not None:
         sc = sc.with_seed(seed)
     pl = sc.build_plant(plant, overrides.get("dt_physics"))
     localise = bool(pl is not None and sc.world is not None and sc.world.localise and pl.world.has_contacts)
     cfg = sc.build_config(estimator=estimator, log_physics=log_physics, localise=localise, **overrides)
-    extra = {}
+    run = {"vehicle": sc.build_plant_vehicle(),  # the nominal vehicle unless [mismatch] perturbs the plant
+           "trajectory": sc.build_trajectory(), "disturbances": sc.build_disturbances(), "config": cfg}
     if pl is not None:
-        extra["plant"] = pl
-    veh = sc.build_plant_vehicle()  # the nominal vehicle unless [mismatch] perturbs the plant
-    extra.update(sc.model_kwargs(pl))
+        run["plant"] = pl
+    run.update(sc.model_kwargs(pl))
     wind = sc.build_wind()
     if wind is not None:
-        extra["wind"] = wind
-    res = simulate(veh, sc.build_trajectory(), sc.build_disturbances(), cfg, progress=progress, **extra)
-    checks = evaluate_checks(sc, res.metrics, detector="contact" if cfg.observer.wind is not None else "chi2")
-    files = write_run(sc, res, checks, out_dir, fmt, figures) if out_dir is not None else {}
-    return RunOutput(sc, res, checks, out_dir, files)
+        run["wind"] = wind
+    return sc, run
 
 
 def paper_scenarios() -> list[Path]:

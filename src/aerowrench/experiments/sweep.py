@@ -56,6 +56,14 @@ def _one(args):
     from .runner import run_scenario
 
     o = run_scenario(path, None, seed=seed, figures=False, **kw)
+    return _summarise(o.scenario, o.result, seed, window, tol, latch)
+
+
+def _summarise(scenario, result, seed: int, window: float, tol: float, latch: float) -> dict:
+    """What a sweep keeps of one run (module doc): its metrics and the detectors' ROC statistics."""
+    from types import SimpleNamespace
+
+    o = SimpleNamespace(scenario=scenario, result=result)
     log = o.result.log
     t = log["t"].to_numpy()
     dt = float(t[1] - t[0])
@@ -89,9 +97,27 @@ def _one(args):
 
 
 def _chunk(args):
-    """The runs of one chunk: ``(src, seeds, window, kw, (tolerance, latch))`` -> one result per seed."""
-    src, seeds, window, kw, tl = args
-    return [_plain(_one((src, seed, window, kw, tl))) for seed in seeds]
+    """The runs of one chunk: ``(src, seeds, window, kw, (tolerance, latch)[, compiled])`` -> one result
+    per seed.
+
+    Compiled (default): the chunk's runs fly as one batch (:func:`aerowrench.sim.compiled.simulate_batch`,
+    the same figures as one run at a time; a run that does not compile flies on the Python path).
+    """
+    src, seeds, window, kw, tl = args[:5]
+    compiled = args[5] if len(args) > 5 else True
+    if not compiled:
+        return [_plain(_one((src, seed, window, kw, tl))) for seed in seeds]
+    from ..sim.compiled import simulate_batch
+    from .runner import scenario_run
+    from .scenarios import Scenario, find_scenario, load_scenario
+
+    sc0 = src if isinstance(src, Scenario) else load_scenario(find_scenario(str(src)))
+    kw = dict(kw)
+    kw.pop("figures", None)
+    prepared = [scenario_run(sc0, seed=seed, **kw) for seed in seeds]
+    results = simulate_batch([run for _, run in prepared])
+    return [_plain(_summarise(sc, res, seed, window, *tl))
+            for (sc, _), res, seed in zip(prepared, results, seeds, strict=True)]
 
 
 def _plain(o):
@@ -136,7 +162,8 @@ class SweepResult:
 def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int = 1000,
               workers: int | None = None, window: float = 0.1, progress=None,
               tolerance: float = CONTACT_TOL_S, latch: float = LATCH_S, scheduler: str | None = None,
-              chunk_size: int | None = None, resume: bool = True, **kw) -> SweepResult:
+              chunk_size: int | None = None, resume: bool = True, compiled: bool = True,
+              **kw) -> SweepResult:
     """Run ``n_runs`` seeded variations of a scenario: rates with 95 % intervals, ROC per detector.
 
     ``path``: a scenario file or name, or a :class:`~aerowrench.experiments.scenarios.Scenario`.
@@ -160,6 +187,10 @@ def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int 
     resume : bool
         With ``out_dir``: reuse the runs of an interrupted earlier start of the same sweep (same
         scenario, base seed and options) kept in :func:`state_dir`; ``False`` discards them.
+    compiled : bool
+        Fly each chunk's runs as one compiled batch (:func:`aerowrench.sim.compiled.simulate_batch`;
+        runs that do not compile fly one by one on the Python path); ``False``: every run on the
+        Python path. The figures are the same either way (to rounding).
     **kw
         Passed to :func:`~aerowrench.experiments.runner.run_scenario` (``estimator``, or a
         :class:`~aerowrench.sim.SimConfig` field such as ``duration``).
@@ -223,10 +254,12 @@ def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int 
         if scheduler is not None:
             with _client(scheduler) as client:
                 slots = max(1, sum(client.nthreads().values()))
-                jobs = _chunk_jobs(src, todo, base_seed, window, kw, tl, chunk_size, slots)
+                jobs = [j + (compiled,) for j in _chunk_jobs(src, todo, base_seed, window, kw, tl, chunk_size,
+                                                            slots)]
                 dask_map(_chunk, jobs, client, step, finished)
         else:
-            jobs = _chunk_jobs(src, todo, base_seed, window, kw, tl, chunk_size, workers)
+            jobs = [j + (compiled,) for j in _chunk_jobs(src, todo, base_seed, window, kw, tl, chunk_size,
+                                                        workers)]
             pool_map(_chunk, jobs, workers, step, finished)
     runs = [by_run[i] for i in range(n_runs)]  # by run, not by completion
     quiet_h = sum(r["quiet_s"] for r in runs) / 3600.0

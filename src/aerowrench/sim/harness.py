@@ -10,6 +10,9 @@ metrics; it estimates nothing itself.
 Timing within one control period ``[t_k, t_k + dt_control)``: the truth and the measurements are
 taken at ``t_k``; the observer and the controller run on them; the rotor command is then held over
 the period's ``dt_control / dt_physics`` physics steps.
+
+This loop is the readable reference; ``simulate(..., compiled=True)`` flies the same loop in one
+compiled call (:mod:`aerowrench.sim.compiled`, which also flies many vehicles at once).
 """
 
 from __future__ import annotations
@@ -131,6 +134,7 @@ def simulate(
     wind=None,
     aero=None,
     aero_model=None,
+    compiled: bool = False,
 ) -> SimResult:
     """Run one closed-loop simulation.
 
@@ -162,6 +166,11 @@ def simulate(
         the vehicle preset's own (:func:`aerowrench.aero.params.aero_preset` of ``vehicle.name``).
     aero_model : EstimatorAeroModel, optional
         The observer's aerodynamic model, replacing the file named in ``config.observer.wind``.
+    compiled : bool
+        Fly the run in one compiled call (:mod:`aerowrench.sim.compiled`): the same log and
+        metrics, many times faster. Where the run does not compile (another plant, a physics
+        log, contact localisation, a neural-network wind method) it flies here, and
+        ``info["compiled_reason"]`` says why.
 
     Returns
     -------
@@ -169,6 +178,20 @@ def simulate(
     """
     from .metrics import compute_metrics
 
+    if compiled:
+        from .compiled import _prepare, _result, _run_group
+
+        run = _prepare(vehicle, trajectory, disturbances, config, estimator_vehicle=estimator_vehicle,
+                       plant=plant, noise_covariance=noise_covariance, wind=wind, aero=aero,
+                       aero_model=aero_model, progress=progress)
+        if not isinstance(run, str):
+            a, out, wall = _run_group([run])
+            return _result(run, out, a, 0, wall)
+        res = simulate(vehicle, trajectory, disturbances, config, estimator_vehicle=estimator_vehicle,
+                       plant=plant, progress=progress, noise_covariance=noise_covariance, wind=wind,
+                       aero=aero, aero_model=aero_model)
+        res.info["compiled_reason"] = run
+        return res
     cfg = config or SimConfig()
     model = estimator_vehicle or vehicle
     dist = disturbances if isinstance(disturbances, DisturbanceSet) else DisturbanceSet(disturbances)
