@@ -23,6 +23,7 @@ Usage::
 
     python benchmarks/bench_mismatch.py --quick            # ~2 min on 2 free cores
     python benchmarks/bench_mismatch.py --json out.json    # full: 30 min of turbulence per case
+    python benchmarks/bench_mismatch.py --quick --adapt    # the observer adapting its model online
 
 Prints a table; ``--json`` also writes every figure (with the per-case sweep summaries' user
 figures and run counts).
@@ -63,9 +64,25 @@ DETECTOR = "contact"
 WINDOW_S = 0.1
 
 
+def _adapting(on: bool) -> None:
+    """Turn the observer's online adaptation (``[wind] adapt``) on in this process's runs: scenarios
+    do not set the observer's ``[wind]`` fields beyond their ``[wind_estimation]``, so the benchmark
+    sets it on the wind section the observer reads."""
+    if not on:
+        return
+    import dataclasses
+
+    from aerowrench import observer
+
+    base = getattr(observer, "_bench_params", None) or observer._WindBase.params
+    observer._bench_params = base
+    observer._WindBase.params = lambda self, far: dataclasses.replace(base(self, far), adapt=True)
+
+
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
-    i, part, n, mm = args
+    i, part, n, mm, adapt = args
+    _adapting(adapt)
     sc = load_scenario(find_scenario(part)).model_copy(update={"mismatch": MismatchSpec(**mm)})
     res = run_sweep(sc, n, None, workers=1, window=WINDOW_S)
     return i, part, res.summary, res.runs
@@ -134,12 +151,14 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=None, help="processes (default: all cores)")
     ap.add_argument("--cases", nargs="+", default=None, help="labels of the cases to run (default all)")
     ap.add_argument("--json", default=None, help="also write every figure to this JSON file")
+    ap.add_argument("--adapt", action="store_true",
+                    help="the observer adapts its model online ([wind] adapt = true)")
     a = ap.parse_args(argv)
     cases = [c for c in CASES if a.cases is None or c[0] in a.cases]
     if not cases:
         ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
     counts = RUNS["quick" if a.quick else "full"]
-    jobs = [(i, part, n, mm) for i, (_, mm) in enumerate(cases)
+    jobs = [(i, part, n, mm, a.adapt) for i, (_, mm) in enumerate(cases)
             for part, n in zip(PARTS, counts, strict=True)]
     jobs.sort(key=lambda j: -j[2] * (60 if "quiet" in j[1] else 20))  # longest first
     t0 = time.perf_counter()
@@ -151,14 +170,16 @@ def main(argv=None) -> None:
     wall = time.perf_counter() - t0
     rows = [(name, case_figures(got[i])) for i, (name, _) in enumerate(cases)]
     print(f"model mismatch ({'quick' if a.quick else 'full'}: runs per case steady/calm_push/turbulence/"
-          f"1 N contacts = {'/'.join(map(str, counts))}; estimator: nominal model, fused contact flag; "
+          f"1 N contacts = {'/'.join(map(str, counts))}; estimator: nominal model"
+          f"{', adapted online' if a.adapt else ''}, fused contact flag; "
           f"{wall:.0f} s wall)")
     print(format_table(rows))
     if a.json:
-        write_json(a.json, {"mode": "quick" if a.quick else "full", "runs_per_case": dict(zip(PARTS, counts,
-                                                                                              strict=True)),
-                            "wall_s": wall, "cases": [{"case": n, "mismatch": mm, **f}
-                                                      for (n, f), (_, mm) in zip(rows, cases, strict=True)]})
+        per_case = dict(zip(PARTS, counts, strict=True))
+        write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt,
+                            "runs_per_case": per_case, "wall_s": wall,
+                            "cases": [{"case": n, "mismatch": mm, **f}
+                                      for (n, f), (_, mm) in zip(rows, cases, strict=True)]})
         print(f"wrote {a.json}")
     if any(math.isnan(f["steady_wind_speed_rmse_m_s"]) for _, f in rows):
         raise SystemExit("a case produced no wind estimate")

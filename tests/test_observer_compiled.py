@@ -198,3 +198,16 @@ def test_estimate_in_blocks_gives_the_whole_log(tmp_path, suffix):
     k = short.log_step
     assert k == -(-len(log) // 60) and len(short.log) == len(range(0, len(log), k))
     np.testing.assert_array_equal(short.log.t.to_numpy(), one.log.t.to_numpy()[::k])
+
+
+@pytest.mark.parametrize("method", ["fusion", "force"])
+def test_compiled_equals_step_with_online_adaptation(windy, method):
+    """The adapting filter (seven states: wind, three model gains, the vertical wind's running mean)
+    through faults, the push and its release: both paths agree, the gains have moved off nominal."""
+    kw = dict(arm_time=0.5, adapt=True, adapt_max_airspeed=10.0)  # learning in the fixture's 3 m/s
+    obs_a, obs_b = _observer("momentum", method, **kw), _observer("momentum", method, **kw)
+    ref, _ = _agree(obs_a, obs_b, windy)
+    WX = obs_b._kernel_state()["WX"]
+    assert WX.shape == (7,) and np.allclose(obs_a.state.wind.x, WX, rtol=0, atol=1e-9)
+    assert abs(WX[3]) > 1e-4  # the force-balance gain learnt something
+    assert ref["det_contact_flag"].any()

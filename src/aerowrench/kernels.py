@@ -511,23 +511,70 @@ def est_model_batch(W, V, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, et
 
 @nb.njit(cache=True)
 def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f, gate_f,
-                  k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, out):
+                  k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
+                  kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out):
     """Predict + update of the wind EKF (:mod:`aerowrench.estimation.wind`) on the estimator's model.
 
-    Returns in ``out`` (10,): the NIS of the force innovation, the NIS of the update, whether the
-    force was used, the model force (world) and torque (body) at the updated airspeed, the NIS of
-    the power innovations.
+    The state ``x`` is the wind ``w_W`` (3,) or, with online adaptation, ``(w_W, ln g_T, ln g_P,
+    ln s_D, z)`` (7,), ``Pc`` their covariance:
+
+    - ``g_T``, a gain on the force balance: the measured force ``m a_B - f_rotors`` is modelled as
+      ``g_T f_aero + (g_T - 1) f_rotors`` (``f_rotors``: the nominal thrust ``Σ k_f ϖ²`` from
+      ``kf_veh`` along ``-z_B``). A mass error is exactly this with ``g_T = m_model / m_true``; a
+      thrust-coefficient error nearly (its aerodynamic force is not scaled);
+    - ``g_P``, a gain on the electrical power above idle (motor and ESC efficiency);
+    - ``s_D``, a scale on the in-plane rotor drag and the body drag.
+
+    The log-gains are random walks of intensity ``qg`` (3,) (1/s), clipped to ``±bound`` (3,);
+    they are updated only where ``adapt`` and the force entered the update, held otherwise (their
+    uncertainty still enters the innovations: a Schmidt update, Joseph form). In hover a steady
+    vertical wind and the two gains are not told apart (two measurements, the vertical force and
+    the powers, for three unknowns): the state's seventh entry is the vertical wind's running mean
+    ``z`` (time constant ``t_vz``, s), and while the gains learn a pseudo-measurement ``z = 0``
+    (1-sigma ``sig_vz`` m/s over ``t_vz``) lets the model's gains, not the vertical wind, take up
+    what persists; vertical gusts, zero-mean, pass. Nothing is learnt at airspeeds above
+    ``v_learn`` (m/s), where the model's own structural error grows with the airspeed. The drag
+    scale learns only at airspeeds of ``v_drag`` (m/s) or more (inf: never): at low airspeed drag
+    and airspeed are a product with a vanishing gradient, and an EKF pulls such a scale to zero.
+
+    Returns in ``out`` (13,): the NIS of the force innovation, the NIS of the update, whether the
+    force was used, the model force (world: aerodynamic plus the force-balance gain's correction)
+    and torque (body) at the updated state, the NIS of the power innovations, that correction
+    ``(g_T - 1)(f_aero + f_rotors)`` (world, N).
     """
     n = w.shape[0]
+    p = x.shape[0] - 3
+    nx = 3 + p
+    if p > 3:
+        # the vertical wind's running mean z (time constant t_vz): z <- z + a (w_z - z)
+        a = -math.expm1(-dt / t_vz)
+        x[6] += a * (x[2] - x[6])
+        for j in range(nx):
+            Pc[6, j] = (1.0 - a) * Pc[6, j] + a * Pc[2, j]
+        for i in range(nx):
+            Pc[i, 6] = (1.0 - a) * Pc[i, 6] + a * Pc[i, 2]
     for i in range(3):
         Pc[i, i] += q * dt
+    for j in range(min(p, 3)):
+        Pc[3 + j, 3 + j] += qg[j] * dt
+    gT = 1.0
+    gP = 1.0
+    sD = 1.0
+    if p > 0:
+        gT = math.exp(x[3])
+        gP = math.exp(x[4])
+        sD = math.exp(x[5])
+    Tn = 0.0
+    for i in range(n):
+        Tn += kf_veh * w[i] * w[i]
     vr = np.empty(3)
     for i in range(3):
         vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
     f0 = np.empty(3)
     m0 = np.empty(3)
     P0 = np.empty(n)
-    est_model(w, vr, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, f0, m0, P0, None)
+    dxy, cda, et = d_xy * sD, cd_area * sD, eta / gP
+    est_model(w, vr, k_f, rho, area, rpos, dxy, d_z, cda, k_inflow, et, p_idle, nit, f0, m0, P0, None)
     # Jacobian of (f, P) w.r.t. v_r_B by central differences, then w.r.t. w_W: dv_r/dw = -R^T
     Jv = np.empty((3 + n, 3))
     fp = np.empty(3)
@@ -539,27 +586,40 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     for j in range(3):
         vv = vr.copy()
         vv[j] += h
-        est_model(w, vv, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
+        est_model(w, vv, k_f, rho, area, rpos, dxy, d_z, cda, k_inflow, et, p_idle, nit,
                   fp, mp, Pp, None)
         vv[j] -= 2 * h
-        est_model(w, vv, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
+        est_model(w, vv, k_f, rho, area, rpos, dxy, d_z, cda, k_inflow, et, p_idle, nit,
                   fmn, mp, Pn, None)
         for i in range(3):
             Jv[i, j] = (fp[i] - fmn[i]) / (2 * h)
         for i in range(n):
             Jv[3 + i, j] = (Pp[i] - Pn[i]) / (2 * h)
-    H = np.zeros((3 + n, 3))
+    H = np.zeros((3 + n, nx))
     for i in range(3 + n):
         for j in range(3):
             s = 0.0
             for k in range(3):
                 s -= Jv[i, k] * R[j, k]
-            H[i, j] = s
+            H[i, j] = s * gT if i < 3 else s
+    if p > 0:
+        # d/d ln g_T of g_T f + (g_T - 1)(0, 0, -Tn); d/d ln g_P: the power above idle;
+        # d/d ln s_D: the drag part of the force (the model is linear in the drag coefficients)
+        for i in range(3):
+            H[i, 3] = gT * f0[i]
+        H[2, 3] -= gT * Tn
+        for i in range(n):
+            H[3 + i, 4] = P0[i] - p_idle
+        est_model(w, vr, k_f, rho, area, rpos, 0.0, d_z, 0.0, k_inflow, et, p_idle, nit, fp, mp, Pp, None)
+        if vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2] >= v_drag * v_drag:
+            for i in range(3):
+                H[i, 5] = gT * (f0[i] - fp[i])
     y = np.empty(3 + n)
     Rn = np.empty(3 + n)
     for i in range(3):
-        y[i] = fm[i] - f0[i]
+        y[i] = fm[i] - gT * f0[i]
         Rn[i] = sig_f[i] ** 2 + (rel_f * abs(f0[i])) ** 2 + 1e-6
+    y[2] += (gT - 1.0) * Tn
     for i in range(n):
         y[3 + i] = Pm[i] - P0[i]
         Rn[3 + i] = sig_p[i] ** 2
@@ -578,31 +638,68 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
         Sp[i, i] += Rn[3 + i]
     yp = y[3:].copy()
     out[9] = yp @ np.linalg.solve(Sp, yp)
-    sel = np.zeros(3 + n, dtype=np.bool_)
-    if use_f and nis_f < gate_f:
+    force_in = use_f and nis_f < gate_f
+    v2 = vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2]
+    learn = p > 0 and adapt and force_in and v2 <= v_learn * v_learn
+    sel = np.zeros(3 + n + (1 if p > 0 else 0), dtype=np.bool_)
+    if force_in:
         sel[:3] = True
     if use_p:
-        sel[3:] = True
+        sel[3:3 + n] = True
+    if learn and p > 3 and dt > 0.0:
+        sel[3 + n] = True
     out[1] = 0.0
     if sel.any():
         r = np.flatnonzero(sel)
-        Hs = H[r]
-        S = Hs @ Pc @ Hs.T
-        for a in range(r.shape[0]):
-            S[a, a] += Rn[r[a]]
-        ys = y[r]
+        nr = r.shape[0]
+        Hs = np.zeros((nr, nx))
+        ys = np.empty(nr)
+        Rs = np.zeros((nr, nr))
+        for a in range(nr):
+            if r[a] < 3 + n:
+                for j in range(nx):
+                    Hs[a, j] = H[r[a], j]
+                ys[a] = y[r[a]]
+                Rs[a, a] = Rn[r[a]]
+            else:  # the pseudo-measurement: the vertical wind's running mean is zero
+                Hs[a, 6] = 1.0
+                ys[a] = -x[6]
+                Rs[a, a] = sig_vz * sig_vz * t_vz / dt
+        S = Hs @ Pc @ Hs.T + Rs
         K = Pc @ Hs.T @ np.linalg.inv(S)
-        x += K @ ys
-        Pc[:, :] = (np.eye(3) - K @ Hs) @ Pc
+        if p > 0 and not learn:
+            # the gains held: a Schmidt update (valid for any gain matrix, Joseph form)
+            for j in range(3, nx):
+                for a in range(nr):
+                    K[j, a] = 0.0
+            IKH = np.eye(nx) - K @ Hs
+            x += K @ ys
+            Pc[:, :] = IKH @ Pc @ IKH.T + K @ Rs @ K.T
+        else:
+            x += K @ ys
+            Pc[:, :] = (np.eye(nx) - K @ Hs) @ Pc
         Pc[:, :] = 0.5 * (Pc + Pc.T)
         out[1] = ys @ np.linalg.solve(S, ys)
-    out[2] = 1.0 if (use_f and nis_f < gate_f) else 0.0
-    # the model at the updated airspeed: the aerodynamic wrench the estimator subtracts
+    out[2] = 1.0 if force_in else 0.0
+    if p > 0:
+        for j in range(3):
+            if x[3 + j] > bound[j]:
+                x[3 + j] = bound[j]
+            elif x[3 + j] < -bound[j]:
+                x[3 + j] = -bound[j]
+        gT = math.exp(x[3])
+        gP = math.exp(x[4])
+        sD = math.exp(x[5])
+        dxy, cda, et = d_xy * sD, cd_area * sD, eta / gP
+    # the model at the updated state: the wrench the estimator subtracts
     for i in range(3):
         vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
-    est_model(w, vr, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit, f0, m0, P0, None)
+    est_model(w, vr, k_f, rho, area, rpos, dxy, d_z, cda, k_inflow, et, p_idle, nit, f0, m0, P0, None)
+    # the force-balance gain's correction (g_T - 1)(f + (0, 0, -Tn)), body
+    c0, c1, c2 = (gT - 1.0) * f0[0], (gT - 1.0) * f0[1], (gT - 1.0) * (f0[2] - Tn)
     for i in range(3):
-        out[3 + i] = R[i, 0] * f0[0] + R[i, 1] * f0[1] + R[i, 2] * f0[2]
+        out[10 + i] = R[i, 0] * c0 + R[i, 1] * c1 + R[i, 2] * c2
+        out[3 + i] = R[i, 0] * f0[0] + R[i, 1] * f0[1] + R[i, 2] * f0[2] + out[10 + i]
         out[6 + i] = m0[i]
 
 
@@ -638,14 +735,16 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "power_model_W", "q_wind", "q_contact_factor", "model_rel_force", "gate_f", "aero_k_f",
                "rho", "rotor_area", "d_xy", "d_z", "cd_area", "k_inflow", "eta", "p_idle", "power_window",
                "flying_omega2", "release_floor2", "release_keep2", "reacquire_time", "sigma_p0",
-               "saturation_disarms")
+               "saturation_disarms", "adapt_q", "adapt_q_drag", "adapt_bound", "adapt_bound_drag",
+               "adapt_vertical_window", "adapt_vertical_sigma", "adapt_drag_airspeed",
+               "adapt_max_airspeed")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
              "pending": 24, "wind_pending": 25, "has_aero": 26, "aero": 27, "valid": 33,
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
-             "reacquire_until": 43}
-OBS_STATE_SIZE = 44
+             "reacquire_until": 43, "aero_gain": 44}
+OBS_STATE_SIZE = 47
 #: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
 OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
@@ -703,12 +802,13 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     ``sig_f`` (3,) the wind filter's force sigmas, ``rpos`` (n, 3) the aerodynamic model's rotor
     positions, ``nit`` its inflow iterations.
 
-    State (updated in place): ``S`` (:data:`OBS_STATE`), wind ``WX`` (3,) and covariance ``WP``
-    (3, 3), last accepted sample per channel ``last_has`` (7,), ``last_t`` (7,), ``last_val``
-    (7, max(4, n)), the release rule's ring of the last ``M`` samples' ``(f_ext_W, f_contact_W,
-    previous flag)`` ``HIST`` (M, 7) (wind mode), ``counts`` (12,) int: dropped per channel and
-    clock, coasted, invalid, saturated, model-invalid samples. Output: ``out`` (:data:`OBS_OUT_SIZE`, N)
-    (:data:`OBS_OUT`), one contiguous row per quantity.
+    State (updated in place): ``S`` (:data:`OBS_STATE`), the wind filter's state ``WX`` (3,) (the
+    wind) or (7,) (with online adaptation: the wind, the model's log-gains and the vertical wind's mean,
+    :func:`wind_ekf_step`) and its covariance ``WP``, last accepted sample per channel ``last_has``
+    (7,), ``last_t`` (7,), ``last_val`` (7, max(4, n)), the release rule's ring of the last ``M``
+    samples' ``(f_ext_W, f_contact_W, previous flag)`` ``HIST`` (M, 7) (wind mode), ``counts`` (12,)
+    int: dropped per channel and clock, coasted, invalid, saturated, model-invalid samples. Output:
+    ``out`` (:data:`OBS_OUT_SIZE`, N) (:data:`OBS_OUT`), one contiguous row per quantity.
     """
     N = T.shape[0]
     n = OM.shape[1]
@@ -725,8 +825,11 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     R = np.empty((3, 3))
     fm = np.empty(3)
     sig_p = np.empty(n)
-    wout = np.zeros(10)
+    wout = np.zeros(13)
     e = np.empty(6)
+    # online adaptation: the wind filter's state carries the model's log-gains (WX (6,)) or not (3,)
+    qg = np.array([fp[53], fp[53], fp[54]])
+    gbound = np.array([fp[55], fp[55], fp[56]])
     for k in range(N):
         t = T[k]
         dt = DT[k]
@@ -858,14 +961,20 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                         h_pw[i] = 0.0
                 wind_prep(h_q, h_om, h_acc, mass, fp[29], h_pw, fp[30], fp[31], fp[32], R, fm, sig_p)
                 qw = fp[33] * (fp[34] if contact else 1.0)
+                # the wind converges first; nothing is learnt at a rotor limit nor within arm_time of a
+                # release (the manoeuvre that follows a contact)
+                learn = t - t0 >= fp[24] and t >= S[43] + fp[24] and not saturated
                 wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, use_f, sig_p, sig_f,
                               fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
-                              fp[44], fp[45], nit, wout)
+                              fp[44], fp[45], nit, fp[29], qg, gbound, learn, fp[57], fp[58], fp[59],
+                              fp[60], wout)
                 if use_p:
                     S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
                 S[20] = 1.0
                 for i in range(6):
                     S[27 + i] = wout[3 + i]
+                for i in range(3):
+                    S[44 + i] = wout[10 + i]
                 S[26] = 1.0
                 nis_f = wout[0]
                 nis_p = S[19]
@@ -873,6 +982,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             elif S[26] < 0.5:
                 for i in range(6):
                     S[27 + i] = 0.0
+                for i in range(3):
+                    S[44 + i] = 0.0
                 S[26] = 1.0
         has_aero = S[26] > 0.5
         # 2. the external wrench
@@ -993,8 +1104,9 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     for i in range(6):
                         S[i] = 0.0
                     for i in range(3):
-                        for j in range(3):
+                        for j in range(WP.shape[0]):
                             WP[i, j] = 0.0
+                            WP[j, i] = 0.0
                         WP[i, i] = fp[51] * fp[51]
         armed = ((not has_aero or t - t0 >= fp[24]) and usable and not coasting and t >= S[34]
                  and t >= S[43])
@@ -1029,7 +1141,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             s_stat = math.sqrt(S[3] * S[3] + S[4] * S[4] + S[5] * S[5])
             d2 = 0.0
             for i in range(6):
-                am = S[27 + i]
+                # the relative model error applies to the aerodynamic part (not the gain's correction)
+                am = S[27 + i] - S[44 + i] if i < 3 else S[27 + i]
                 d2 += e[i] * e[i] / (var0[i] + fp[20] * am * am)
             c_flag = armed and d2 > fp[19]
             n_flag = armed and nis_f > fp[22]

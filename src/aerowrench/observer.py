@@ -467,7 +467,8 @@ class ObserverState(NamedTuple):
     last : dict, channel -> (t, value) of its last accepted sample
     pending, wind_pending : float, s coasted by the wrench estimator / wind filter since their
         last update (the next update spans them)
-    aero : the aerodynamic wrench of the last wind update (held while the wind filter coasts)
+    aero : the model's wrench of the last wind update ``(f_W, m_B, f_gain_W)`` (held while the wind
+        filter coasts); ``f_gain_W`` is the force-balance gain's correction ``f_W`` includes (adaptation)
     valid : bool, the previous estimate was valid, not saturated and in the model's domain
     rearm_until : float, s: no detector fires before (recovery after an invalid, saturated or
         out-of-model stretch)
@@ -745,7 +746,7 @@ class Observer:
         # the sample's domain: rotors at a limit, the models outside their range (airspeed from the
         # wind estimated so far)
         om = held.omega if held is not None else np.zeros(self.vehicle.n_rotors)
-        saturated, model_valid = self._domain(om, held, None if st.wind is None else st.wind.x)
+        saturated, model_valid = self._domain(om, held, None if st.wind is None else st.wind.x[:3])
         in_domain = model_valid and not (saturated and self._saturation_disarms)
         # 1. wind and the model's aerodynamic wrench (the filter only predicts over dropped samples;
         #    outside the domain the force says nothing about the air)
@@ -757,12 +758,15 @@ class Observer:
                 wind_state, wo = we.step(st.wind, held, wind_pending, st.contact and not reacquiring,
                                          use_force=ok.get("acc", False) and in_domain,
                                          use_power=ok.get("power", True),
-                                         converging=t - t0 < self._det.arm_time or reacquiring)
-                aero, nis_f, nis_p, wind_pending = (wo.f_aero_W, wo.m_aero_B), wo.nis_force, \
+                                         converging=t - t0 < self._det.arm_time or reacquiring,
+                                         adapt=(t - t0 >= self._det.arm_time and not saturated
+                                                and t >= st.reacquire_until + self._det.arm_time))
+                # the model's wrench, and the force-balance gain's correction it includes (adaptation)
+                aero, nis_f, nis_p, wind_pending = (wo.f_aero_W, wo.m_aero_B, wo.f_gain_W), wo.nis_force, \
                     wind_state.nis_power_avg, 0.0
             elif aero is None:
-                aero = (np.zeros(3), np.zeros(3))
-            wind_W = wind_state.x.copy()
+                aero = (np.zeros(3), np.zeros(3), np.zeros(3))
+            wind_W = wind_state.x[:3].copy()
         # 2. the external wrench; with a model, the estimator's output is the contact remainder
         pending = st.pending + dt
         coasting = held is None or not all(ok.get(ch, False) for ch in self._needs)
@@ -774,7 +778,7 @@ class Observer:
                 # so the estimate (held over the gap) restarts its differences from this sample
                 wrench, span = wrench._replace(started=False), dt
             wrench = estimator_update(self.config.estimator, wrench, held, span, self.vehicle, self.gains,
-                                      known_wrench=aero)
+                                      known_wrench=None if aero is None else aero[:2])
             pending = 0.0
         f_c, m_c = wrench.f_W, wrench.m_B
         f_ext, m_ext = (f_c, m_c) if aero is None else (f_c + aero[0], m_c + aero[1])
@@ -793,15 +797,20 @@ class Observer:
                 # the contact has ended: its estimate restarts from zero (instead of decaying over
                 # 1/K) and the wind filter re-acquires, from the force, what changed meanwhile
                 reacquire_until = t + we.params.reacquire_time
-                wind_state = wind_state._replace(P=np.eye(3) * we.params.sigma_p0**2)
+                P = wind_state.P.copy()  # the wind's uncertainty reset; the learnt model's kept
+                P[:3, :] = 0.0
+                P[:, :3] = 0.0
+                P[:3, :3] = np.eye(3) * we.params.sigma_p0**2
+                wind_state = wind_state._replace(P=P)
                 wrench = wrench._replace(f_W=np.zeros(3), m_B=np.zeros(3))
                 f_c, m_c = wrench.f_W, wrench.m_B
                 f_ext, m_ext = aero[0].copy(), aero[1].copy()
         armed = ((aero is None or t - t0 >= self._det.arm_time) and usable and not coasting
                  and t >= rearm_until and t >= reacquire_until)
         _, m_rotor = rotor_wrench(om, self.vehicle)
-        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero if we is not None else None, nis_f, nis_p,
-                               armed)
+        # the relative model error of the remainder test applies to the aerodynamic part only
+        aero_only = None if we is None else (aero[0] - aero[2], aero[1])
+        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero_only, nis_f, nis_p, armed)
         # outside the domain the detectors are off, but for the wind filter what they said last holds
         # (otherwise a contact that saturates the rotors would be learnt as wind)
         gate = contact if in_domain else st.contact
@@ -928,7 +937,12 @@ class Observer:
                       rotor_area=mo.rotor_area, d_xy=mo.d_xy, d_z=mo.d_z, cd_area=mo.cd_area,
                       k_inflow=mo.k_inflow, eta=mo.eta, p_idle=mo.p_idle, power_window=wp.power_window,
                       release_floor2=self._release_floor2, release_keep2=self._release_keep2,
-                      reacquire_time=wp.reacquire_time, sigma_p0=wp.sigma_p0)
+                      reacquire_time=wp.reacquire_time, sigma_p0=wp.sigma_p0, adapt_q=wp.adapt_q,
+                      adapt_q_drag=wp.adapt_q_drag, adapt_bound=wp.adapt_bound,
+                      adapt_bound_drag=wp.adapt_bound_drag, adapt_vertical_window=wp.adapt_vertical_window,
+                      adapt_vertical_sigma=wp.adapt_vertical_sigma,
+                      adapt_drag_airspeed=wp.adapt_drag_airspeed if wp.adapt_drag else math.inf,
+                      adapt_max_airspeed=wp.adapt_max_airspeed)
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 

@@ -113,6 +113,44 @@ class WindEstimatorParams:
     reacquire_time : float
         Seconds of that re-acquisition (force not gated, wind uncertainty reset to ``sigma_p0``;
         the detectors are off meanwhile).
+    adapt : bool
+        Online adaptation of the model's uncertain terms (methods ``"force"`` and ``"fusion"``):
+        the filter's state gains three log-gains, random walks, learnt only from samples whose force
+        enters the update (no contact flagged, not re-acquiring after a release, the sample in the
+        model's domain, the force innovation within the gate), held otherwise: ``g_T`` on the force
+        balance (measured force ``g_T f_aero + (g_T - 1) f_rotors``: a mass error is exactly such a
+        gain, ``m_model/m_true``; a thrust-coefficient error nearly), ``g_P`` on the electrical power
+        above idle (motor and ESC efficiency) and ``s_D`` on the in-plane rotor drag and the body
+        drag together (only with ``adapt_drag``).
+    adapt_sigma0 : float
+        Prior 1-sigma of ``ln g_T`` and ``ln g_P`` (dimensionless; 0.03: about 3 %).
+    adapt_sigma0_drag : float
+        Prior 1-sigma of ``ln s_D``.
+    adapt_q, adapt_q_drag : float
+        Random-walk intensities of ``ln g_T``, ``ln g_P`` and of ``ln s_D`` (1/s): how fast the
+        learnt model may drift once it has converged.
+    adapt_bound, adapt_bound_drag : float
+        Bounds on ``|ln g_T|``, ``|ln g_P|`` (0.3: ×0.74 to ×1.35) and ``|ln s_D|`` (0.7: ×0.5 to ×2).
+    adapt_vertical_window, adapt_vertical_sigma : float
+        In hover a steady vertical wind and the thrust and power gains are not told apart (two
+        measurements for three unknowns). While the gains learn, the vertical wind's running mean
+        over ``adapt_vertical_window`` (s) is taken as zero within ``adapt_vertical_sigma`` (m/s):
+        what persists is the model's error, gusts are wind (a pseudo-measurement on a seventh
+        state, the running mean; see :func:`~aerowrench.kernels.wind_ekf_step`).
+    adapt_drag : bool
+        Let the drag scale ``s_D`` learn too (off by default: in hover in steady wind a drag scale
+        and the airspeed trade off, the powers' dependence on the in-plane airspeed being too weak
+        and itself scaled by ``g_P``; measured, a learning scale drifted to ×1.7 at 4.8 m/s and took
+        1.9 m/s off the wind). Where the flight manoeuvres (ground-speed changes in steady wind)
+        the scale is observable.
+    adapt_drag_airspeed : float
+        Airspeed (m/s) from which the drag scale learns (below it the drag force is too small to
+        tell a scale from an airspeed error).
+    adapt_max_airspeed : float
+        Airspeed (m/s) above which the gains do not learn (default inf: no limit). The model's own
+        error grows with the airspeed (on the model's own plant, gains learnt at 4.6 m/s in
+        turbulence went to ×1.036 / ×0.974); a limit of 3 m/s was measured, and was not better on
+        balance (docs/wind.md).
     """
 
     method: str = "fusion"
@@ -130,6 +168,18 @@ class WindEstimatorParams:
     min_contact_torque: float = 0.02
     release_fraction: float = 0.5
     reacquire_time: float = 0.3
+    adapt: bool = False
+    adapt_sigma0: float = 0.03
+    adapt_sigma0_drag: float = 0.3
+    adapt_q: float = 1e-6
+    adapt_q_drag: float = 1e-6
+    adapt_bound: float = 0.3
+    adapt_vertical_window: float = 3.0
+    adapt_vertical_sigma: float = 0.05
+    adapt_drag: bool = False
+    adapt_drag_airspeed: float = 3.0
+    adapt_max_airspeed: float = math.inf
+    adapt_bound_drag: float = 0.7
 
     def __post_init__(self):
         if self.method not in WIND_METHODS:
@@ -137,10 +187,14 @@ class WindEstimatorParams:
                                  f"{', '.join(WIND_METHODS)}")
         for f in ("q_wind", "sigma_p0", "model_rel_force", "power_model_W", "false_alarm_rate", "mlp_tau",
                   "q_contact_factor", "arm_time", "power_window", "min_contact_force", "min_contact_torque",
-                  "release_fraction", "reacquire_time"):
+                  "release_fraction", "reacquire_time", "adapt_sigma0", "adapt_sigma0_drag", "adapt_q",
+                  "adapt_q_drag", "adapt_bound", "adapt_bound_drag", "adapt_vertical_window",
+                  "adapt_vertical_sigma", "adapt_drag_airspeed"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"wind.{f}", f"must be finite and > 0, got {v!r}")
+        if not (self.adapt_max_airspeed > 0):  # inf: no limit
+            raise ParameterError("wind.adapt_max_airspeed", f"must be > 0, got {self.adapt_max_airspeed!r}")
         if self.release_fraction >= 1.0:
             raise ParameterError("wind.release_fraction", f"must be < 1, got {self.release_fraction!r}")
 
@@ -150,8 +204,10 @@ class WindState(NamedTuple):
 
     Attributes
     ----------
-    x : (3,) wind estimate, world NED (m/s)
-    P : (3, 3) its covariance (m²/s²)
+    x : (3,) wind estimate, world NED (m/s); with online adaptation (7,): the wind, the log-gains
+        ``ln g_T``, ``ln g_P``, ``ln s_D`` (:class:`WindEstimatorParams`) and the vertical wind's
+        running mean (m/s)
+    P : (3, 3) or (7, 7) its covariance
     nis_power_avg : float, exponential average of the power innovations' NIS
     started : bool, whether a sample has been seen (the MLP's low-pass starts on its first output)
     """
@@ -171,6 +227,8 @@ class WindOutput(NamedTuple):
     f_aero_W : (3,) N, world; m_aero_B : (3,) N·m, body -- the model at the estimated airspeed
     nis_force : float, normalised innovation squared of the force measurement (3 dof)
     force_used : bool, whether the force measurement entered the update (not gated out)
+    f_gain_W : (3,) N, world -- the force-balance gain's correction included in ``f_aero_W`` (zero without
+        adaptation): not aerodynamic, so the detectors' relative model error leaves it out
     """
 
     wind_W: np.ndarray
@@ -178,6 +236,7 @@ class WindOutput(NamedTuple):
     m_aero_B: np.ndarray
     nis_force: float
     force_used: bool
+    f_gain_W: np.ndarray | None = None
 
 
 class WindEstimator:
@@ -227,18 +286,26 @@ class WindEstimator:
         self.rpos = np.ascontiguousarray(model.rotor_positions, float)
         self._sensors = sensors
         n = vehicle.n_rotors
-        self._R, self._fm, self._sigp, self._out = np.empty((3, 3)), np.empty(3), np.empty(n), np.zeros(10)
+        self._R, self._fm, self._sigp, self._out = np.empty((3, 3)), np.empty(3), np.empty(n), np.zeros(13)
+        pa = self.params
+        self.adapting = pa.adapt and pa.method in ("force", "fusion")  # the gains learn from the force
+        self._qg = np.array([pa.adapt_q, pa.adapt_q, pa.adapt_q_drag])
+        self._gbound = np.array([pa.adapt_bound, pa.adapt_bound, pa.adapt_bound_drag])
         self._zeros_n = np.zeros(n)
         self.reset()
 
     def initial_state(self) -> WindState:
-        """Calm air, with the prior uncertainty ``sigma_p0`` per axis."""
-        P0 = np.eye(3) * self.params.sigma_p0**2
-        return WindState(np.zeros(3), P0, float(self.vehicle.n_rotors), False)
+        """Calm air, with the prior uncertainty ``sigma_p0`` per axis (and, adapting, the nominal model
+        with its prior uncertainty)."""
+        p = self.params
+        if not self.adapting:
+            return WindState(np.zeros(3), np.eye(3) * p.sigma_p0**2, float(self.vehicle.n_rotors), False)
+        P0 = np.diag([p.sigma_p0**2] * 3 + [p.adapt_sigma0**2] * 2 + [p.adapt_sigma0_drag**2] + [1e-6])
+        return WindState(np.zeros(7), P0, float(self.vehicle.n_rotors), False)
 
     def step(self, state: WindState, meas: Measurement, dt: float, contact: bool,
              use_force: bool = True, use_power: bool = True,
-             converging: bool = False) -> tuple[WindState, WindOutput]:
+             converging: bool = False, adapt: bool = True) -> tuple[WindState, WindOutput]:
         """One sample: returns the new state and its :class:`WindOutput`.
 
         Parameters
@@ -253,11 +320,15 @@ class WindEstimator:
             is left out (with neither, the filter only predicts and its covariance grows).
         converging : bool
             Start-up (before ``arm_time``): every force sample is used, none gated out.
+        adapt : bool
+            The model's gains may learn from this sample (with online adaptation; the observer
+            passes False while it re-acquires after a release). They learn only where the force
+            enters the update.
         """
         p = self.params
         if p.method == "mlp" and not (use_force and use_power):
             f_a, m_a = self._model_wrench(meas, state.x)
-            return state, WindOutput(state.x.copy(), f_a, m_a, 0.0, False)
+            return state, WindOutput(state.x.copy(), f_a, m_a, 0.0, False, np.zeros(3))
         if p.method == "mlp":
             R = quat_to_rotmat(meas.q_WB)
             if meas.power is None:
@@ -270,7 +341,7 @@ class WindEstimator:
             x = w if not state.started else state.x + a * (w - state.x)
             new = WindState(x, state.P, state.nis_power_avg, True)
             f_a, m_a = self._model_wrench(meas, x)
-            return new, WindOutput(x.copy(), f_a, m_a, 0.0, False)
+            return new, WindOutput(x.copy(), f_a, m_a, 0.0, False, np.zeros(3))
         use_p = use_power and p.method in ("power", "fusion") and meas.power is not None
         use_f = use_force and p.method in ("force", "fusion") and not contact
         Pm = self._zeros_n if meas.power is None else np.asarray(meas.power, float)
@@ -286,12 +357,15 @@ class WindEstimator:
         wind_ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, use_f, sig_p,
                       self.sig_f, p.model_rel_force, gate,
                       mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
-                      mo.eta, mo.p_idle, INFLOW_NEWTON, out)
+                      mo.eta, mo.p_idle, INFLOW_NEWTON, self.vehicle.k_f, self._qg, self._gbound, adapt,
+                      p.adapt_vertical_window, p.adapt_vertical_sigma,
+                      p.adapt_drag_airspeed if p.adapt_drag else math.inf, p.adapt_max_airspeed, out)
         nis_p = state.nis_power_avg
         if use_p:
             nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)
         return (WindState(x, P, nis_p, True),
-                WindOutput(x.copy(), out[3:6].copy(), out[6:9].copy(), float(out[0]), bool(out[2])))
+                WindOutput(x[:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[0]), bool(out[2]),
+                           out[10:13].copy()))
 
     # ------------------------------------------------------------ stateful wrapper
     def reset(self) -> None:

@@ -1,0 +1,231 @@
+"""Online adaptation of the estimator's model (``[wind] adapt``): the learnt gains against the plant's
+perturbation, measured on simulated flights of a plant perturbed against the observer's model.
+
+Each flight is flown once (the observer in the loop keeps the nominal model, as a real vehicle's
+logged flight would be), then its measurements are replayed through observers with and without
+adaptation: the force-balance gain must converge to ``m_model / m_true`` (a mass error), the power
+gain to ``1 / motor efficiency``, and the phantom vertical wind that the error makes without
+adaptation must go.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aerowrench.experiments.runner import run_scenario
+from aerowrench.experiments.scenarios import load_scenario
+from aerowrench.observer import Observer, ObserverConfig
+from aerowrench.vehicle import get_preset
+
+SEED = get_preset("seed")
+FLIGHT = """
+name = "adapt"
+[sim]
+duration = 10.0
+estimator = "momentum"
+k_f = 5.0
+[trajectory]
+type = "hover"
+position = [0.0, 0.0, -1.0]
+[wind]
+type = "constant"
+speed = 0.0
+[wind_estimation]
+method = "fusion"
+[mismatch]
+"""
+
+_COV: dict = {}
+
+
+def _flight(tmp_path, mismatch: str, name: str, text: str = FLIGHT):
+    p = tmp_path / f"{name}.toml"
+    p.write_text(text + mismatch + "\n")
+    log = run_scenario(load_scenario(p), None, figures=False).result.log
+    n = SEED.n_rotors
+
+    def cols(base, comps):
+        return np.array(log[[f"{base}_{c}" for c in comps]].to_numpy(float))
+
+    t = log.t.to_numpy(float)
+    return {"t": t, "dt": np.diff(t, prepend=t[0] - (t[1] - t[0])), "acc_B": cols("meas_acc_B", "xyz"),
+            "gyro_B": cols("meas_gyro_B", "xyz"), "omega": cols("meas_omega", [str(i) for i in range(n)]),
+            "p_W": cols("meas_p_W", "xyz"), "v_W": cols("meas_v_W", "xyz"),
+            "q_WB": cols("meas_q_WB", "wxyz"), "power": cols("meas_power", [str(i) for i in range(n)]),
+            "contact": log.true_contact.to_numpy(bool), "wind": cols("true_wind_W", "xyz")}
+
+
+def _replay(a, adapt: bool, **kw):
+    cfg = ObserverConfig(k_f=5.0, noise="realistic", calibration_runs=8,
+                         wind={"model": "seed", "adapt": adapt, **kw})
+    obs = Observer(cfg, SEED, dt=0.01, noise_covariance=_COV.get("c"))
+    _COV.setdefault("c", obs.noise_covariance)
+    out = obs.run({k: v for k, v in a.items() if k not in ("contact", "wind")})
+    return obs, out
+
+
+@pytest.fixture(scope="module")
+def heavy(tmp_path_factory):
+    return _flight(tmp_path_factory.mktemp("heavy"), "mass_scale = 1.1", "heavy")
+
+
+@pytest.fixture(scope="module")
+def inefficient(tmp_path_factory):
+    return _flight(tmp_path_factory.mktemp("ineff"), "motor_efficiency_scale = 0.9", "ineff")
+
+
+def _gains(obs):
+    WX = obs._kernel_state()["WX"]
+    assert WX.shape == (7,)
+    return np.exp(WX[3:6])
+
+
+def test_mass_error_is_learnt_as_the_force_balance_gain(heavy):
+    """Mass +10 %: ``g_T`` converges to ``m_model/m_true = 1/1.1 = 0.909``; the power gain and the
+    drag scale stay nominal.
+
+    Measured: ``g_T`` 0.9053 after 10 s (0.4 % from 0.909; learning starts after the 1.5 s
+    start-up), ``g_P`` 0.9998; the vertical wind over the last 5 s -0.049 m/s mean, against
+    +1.23 m/s without adaptation. Tolerances: 1.5 %, 0.01, 0.1 m/s (and > 0.8 m/s without).
+    """
+    obs, out = _replay(heavy, adapt=True)
+    gT, gP, sD = _gains(obs)
+    assert gT == pytest.approx(1 / 1.1, rel=0.015)
+    assert gP == pytest.approx(1.0, abs=0.01) and sD == 1.0
+    late = heavy["t"] > 5.0
+    assert abs(out["est_wind_W_z"][late].mean()) < 0.1
+    assert not out["det_contact_flag"].any()  # the fixture's flight has no contact
+    _, plain = _replay(heavy, adapt=False)
+    assert plain["est_wind_W_z"][late].mean() > 0.8  # the phantom (an updraft taken for the error)
+
+
+def test_motor_efficiency_error_is_learnt_as_the_power_gain(inefficient):
+    """Motor efficiency ×0.9 (11 % more electrical power for the same thrust): ``g_P`` converges to
+    1/0.9 = 1.111; the force-balance gain stays nominal.
+
+    Measured: ``g_P`` 1.1106 after 10 s (0.05 %), ``g_T`` 0.996; the vertical wind over the last 5 s
+    -0.041 m/s mean. Without adaptation the force holds the vertical wind (0.10 m/s) but the powers
+    disagree with the model: their averaged NIS is 22.4 (2.9 adapted; 4 rotors), which is why a push
+    (force gated, powers only) then moves the wind by 1.6 m/s. Tolerances: 1 %, 0.015, 0.1 m/s, NIS
+    < 4 adapted and > 12 not.
+    """
+    obs, out = _replay(inefficient, adapt=True)
+    gT, gP, _ = _gains(obs)
+    assert gP == pytest.approx(1 / 0.9, rel=0.01)
+    assert gT == pytest.approx(1.0, abs=0.015)
+    late = inefficient["t"] > 5.0
+    assert abs(out["est_wind_W_z"][late].mean()) < 0.1
+    assert out["det_power_stat"][late].mean() < 4.0
+    _, plain = _replay(inefficient, adapt=False)
+    assert plain["det_power_stat"][late].mean() > 12.0
+
+
+def test_adaptation_off_keeps_the_three_state_filter():
+    cfg = ObserverConfig(k_f=5.0, noise="realistic", calibration_runs=8, wind={"model": "seed"})
+    obs = Observer(cfg, SEED, dt=0.01, noise_covariance=_COV.get("c"))
+    _COV.setdefault("c", obs.noise_covariance)
+    assert obs._kernel_state()["WX"].shape == (3,) and obs.state.wind.x.shape == (3,)
+
+
+PUSH = """
+[[disturbance]]
+type = "force"
+kind = "contact"
+vector = [0.0, -2.0, 0.0]
+point = [0.0, 0.25, 0.0]
+profile = [{ type = "box", start = 6.0, end = 9.0 }]
+"""
+
+
+@pytest.mark.parametrize("mismatch", ["mass_scale = 1.1", "motor_efficiency_scale = 0.9"])
+def test_a_push_on_a_mismatched_vehicle_is_not_taken_for_wind(tmp_path, mismatch):
+    """A 2 N push for 3 s in calm air on a vehicle 10 % heavier (or with 10 % less efficient motors)
+    than its model: adapted, the reported wind moves little during the push and the contact force is
+    right; not adapted, the wind moves by about a metre per second (the powers, alone during the
+    contact, disagree with the model) and the contact force is 0.4-0.5 N off.
+
+    Measured (adapted / not): mass +10 %: wind shift 0.097 / 1.14 m/s, contact force RMSE over the
+    settled push 0.22 / 0.36 N (adapted, the contact is seen through the heavier vehicle's inertia:
+    0.91 of 2 N); motor efficiency ×0.9: 0.095 / 1.78 m/s, 0.058 / 0.60 N; flag held through the
+    push, down 0.12-0.15 s after it. Tolerances: 0.3 m/s and 0.25 N (the requirements: 0.3, 0.3),
+    not adapted > 0.8 m/s.
+    """
+    a = _flight(tmp_path, mismatch + "\n" + PUSH, "push")
+    c = a["contact"]
+    k0 = int(np.flatnonzero(c)[0])
+    f_true = np.array([0.0, -2.0, 0.0])
+    figs = {}
+    for adapt in (True, False):
+        _, out = _replay(a, adapt)
+        w = np.stack([out[f"est_wind_W_{x}"] for x in "xyz"], axis=1)
+        f = np.stack([out[f"est_f_contact_W_{x}"] for x in "xyz"], axis=1)
+        settled = c & (a["t"] > a["t"][k0] + 0.6)
+        figs[adapt] = (float(np.linalg.norm(w[c] - w[k0 - 1], axis=1).max()),
+                       float(np.sqrt(np.mean(np.sum((f[settled] - f_true) ** 2, axis=1)))),
+                       bool(out["det_contact_flag"][c][5:].all()))
+    shift, rmse, held = figs[True]
+    assert shift <= 0.3 and rmse <= 0.25 and held, figs
+    assert figs[False][0] > 0.8, figs
+
+
+@pytest.mark.parametrize("field, value", [("adapt_bound", -0.1), ("adapt_vertical_window", 0.0),
+                                          ("adapt_q", float("nan")), ("adapt_max_airspeed", -1.0)])
+def test_bad_adaptation_settings_name_the_field(field, value):
+    from aerowrench.errors import ParameterError
+    from aerowrench.estimation.wind import WindEstimatorParams
+
+    with pytest.raises(ParameterError, match=f"wind.{field}"):
+        WindEstimatorParams(adapt=True, **{field: value})
+    with pytest.raises(ValueError, match=field):  # the observer file's [wind] section says the same
+        ObserverConfig(wind={"model": "seed", "adapt": True, field: value})
+
+
+DRAG = """
+name = "drag"
+[sim]
+duration = 30.0
+estimator = "momentum"
+k_f = 5.0
+initial_position = [0.0, 0.0, -1.0]
+[wind]
+type = "constant"
+speed = 6.0
+direction_from = 0.5
+[wind_estimation]
+method = "fusion"
+TRAJECTORY
+[mismatch]
+"""
+HOVER = '[trajectory]\ntype = "hover"\nposition = [0.0, 0.0, -1.0]'
+CIRCLE = '[trajectory]\ntype = "helix"\nradius = 2.0\nomega = 1.0\nz0 = 1.0\nclimb_rate = 0.0'
+
+
+def _speed_rmse(a, out, t0=15.0):
+    late = a["t"] > t0
+    we = np.stack([out[f"est_wind_W_{x}"] for x in "xy"], axis=1)[late]
+    err = np.linalg.norm(we, axis=1) - np.linalg.norm(a["wind"][late, :2], axis=1)
+    return float(np.sqrt(np.mean(err**2)))
+
+
+def test_drag_scale_is_learnt_when_the_vehicle_manoeuvres_not_in_hover(tmp_path):
+    """Rotor drag ×0.7 in 6 m/s of steady wind. Circling (2 m radius at 1 rad/s: the airspeed changes
+    by ±2 m/s around the circle) the drag scale is observable, and learnt; in hover it is not (the
+    force fixes the product of the scale and the drag at the airspeed), and learning it makes the
+    wind worse, which is why ``adapt_drag`` is off by default.
+
+    Measured, wind speed RMSE over 15-30 s: circling, 1.20 m/s not adapted, 1.21 m/s with the gains,
+    0.116 m/s with the drag scale too (``s_D`` 0.775: the lumped model's scale, not the plant's
+    ×0.7); hover, 1.26 m/s not adapted, 2.94 m/s learning the drag scale (``s_D`` 1.56, the wrong
+    way). Tolerances: 0.16 m/s and ``s_D`` 0.775 ± 0.05 circling; hover learning worse by > 1 m/s.
+    """
+    circ = _flight(tmp_path, "rotor_drag_scale = 0.7", "circle", DRAG.replace("TRAJECTORY", CIRCLE))
+    obs, out = _replay(circ, True, adapt_drag=True)
+    assert _speed_rmse(circ, out) <= 0.16
+    assert _gains(obs)[2] == pytest.approx(0.775, abs=0.05)
+    _, plain = _replay(circ, False)
+    assert _speed_rmse(circ, plain) > 1.0
+    hov = _flight(tmp_path, "rotor_drag_scale = 0.7", "hover", DRAG.replace("TRAJECTORY", HOVER))
+    _, learnt = _replay(hov, True, adapt_drag=True)
+    _, plain = _replay(hov, False)
+    assert _speed_rmse(hov, learnt) > _speed_rmse(hov, plain) + 1.0
