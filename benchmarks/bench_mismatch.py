@@ -64,26 +64,14 @@ DETECTOR = "contact"
 WINDOW_S = 0.1
 
 
-def _adapting(on: bool) -> None:
-    """Turn the observer's online adaptation (``[wind] adapt``) on in this process's runs: scenarios
-    do not set the observer's ``[wind]`` fields beyond their ``[wind_estimation]``, so the benchmark
-    sets it on the wind section the observer reads."""
-    if not on:
-        return
-    import dataclasses
-
-    from aerowrench import observer
-
-    base = getattr(observer, "_bench_params", None) or observer._WindBase.params
-    observer._bench_params = base
-    observer._WindBase.params = lambda self, far: dataclasses.replace(base(self, far), adapt=True)
-
-
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
     i, part, n, mm, adapt = args
-    _adapting(adapt)
-    sc = load_scenario(find_scenario(part)).model_copy(update={"mismatch": MismatchSpec(**mm)})
+    sc = load_scenario(find_scenario(part))
+    update = {"mismatch": MismatchSpec(**mm)}
+    if adapt:  # the scenario's [wind_estimation] adapt = true
+        update["wind_estimation"] = sc.wind_estimation.model_copy(update={"adapt": True})
+    sc = sc.model_copy(update=update)
     res = run_sweep(sc, n, None, workers=1, window=WINDOW_S)
     return i, part, res.summary, res.runs
 

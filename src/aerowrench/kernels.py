@@ -637,7 +637,8 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     for i in range(n):
         Sp[i, i] += Rn[3 + i]
     yp = y[3:].copy()
-    out[9] = yp @ np.linalg.solve(Sp, yp)
+    # without power measurements (a log that has none) their innovation covariance can be singular
+    out[9] = yp @ np.linalg.solve(Sp, yp) if use_p else 0.0
     force_in = use_f and nis_f < gate_f
     v2 = vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2]
     learn = p > 0 and adapt and force_in and v2 <= v_learn * v_learn

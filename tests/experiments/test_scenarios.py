@@ -107,3 +107,15 @@ def test_seed_changes_random_draws_reproducibly():
     a = sc.build_disturbances()[0].vector
     assert sc.build_disturbances()[0].vector == a
     assert sc.with_seed(7).build_disturbances()[0].vector != a
+
+
+def test_wind_estimation_adapt_reaches_the_observer():
+    """``[wind_estimation] adapt = true`` turns on the observer's online model adaptation."""
+    from aerowrench.experiments.scenarios import find_scenario, load_scenario
+
+    sc = load_scenario(find_scenario("calm_push"))
+    assert sc.build_observer().wind.params(1 / 3600).adapt is False
+    on = sc.model_copy(update={"wind_estimation": sc.wind_estimation.model_copy(
+        update={"adapt": True, "adapt_drag": True})})
+    p = on.build_observer().wind.params(1 / 3600)
+    assert p.adapt is True and p.adapt_drag is True

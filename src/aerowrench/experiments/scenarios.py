@@ -244,6 +244,9 @@ class WindEstimationSpec(_M):
     q_wind: float = Field(2.0, gt=0, description="m²/s³")
     model_rel_force: float = Field(0.15, gt=0)
     power_test: bool = False
+    adapt: bool = Field(False, description="online adaptation of the model's force-balance and power "
+                        "gains in contact-free flight")
+    adapt_drag: bool = Field(False, description="with adapt: also a drag scale (needs manoeuvres)")
 
 
 class ForceSpec(_M):
@@ -529,7 +532,8 @@ class Scenario(_M):
         we = self.wind_estimation
         if we is not None:
             kw["wind"] = dict(model=we.model or self.vehicle.preset, method=we.method, q_wind=we.q_wind,
-                              model_rel_force=we.model_rel_force, power_test=we.power_test)
+                              model_rel_force=we.model_rel_force, power_test=we.power_test,
+                              adapt=we.adapt, adapt_drag=we.adapt_drag)
         if localise:
             guards = bool(self.world and self.world.guards)
             kw["localisation"] = dict(hull="vehicle+guards" if guards else "vehicle")
