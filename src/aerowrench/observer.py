@@ -643,9 +643,19 @@ class Observer:
             wp = config.wind.params(config.false_alarm_rate)
             model = aero_model if aero_model is not None else _load_aero_model(config.wind.model)
             self.wind_estimator = WindEstimator(model, vehicle, sens, wp, self.dt)
+            res = wp.model_residual_force
+            if res is None:
+                rep = model.report if isinstance(model.report, dict) else {}
+                res = rep.get("residual_force_N", 0.0)
+            res = np.broadcast_to(np.asarray(res, dtype=float), (3,))
+            #: the aerodynamic model's steady error (N, 1-sigma, body x, y, z) in the contact-wrench test
+            self.model_residual_force = np.where(np.isfinite(res) & (res > 0), res, 0.0)
             # a remainder of min_contact_force alone on one axis reaches the threshold
             floors = np.repeat([wp.min_contact_force**2, wp.min_contact_torque**2], 3)
             var0 = chi2.variances + floors / chi2.threshold
+            # and the model's own steady error, stated by its fit (or given); along the body axes,
+            # taken on the world axes the remainder is tested in (near hover they coincide)
+            var0[:3] += self.model_residual_force**2
             rel2 = wp.model_rel_force**2
             gate, pgate = self.wind_estimator.gate, self.wind_estimator.power_gate
             ptest, arm_time = wp.power_test, wp.arm_time
@@ -705,7 +715,9 @@ class Observer:
                 "dt": self.dt, "false_alarm_rate_per_s": self.config.false_alarm_rate,
                 "chi2_threshold": self.chi2_threshold, "min_force_N": self.min_force,
                 "min_torque_Nm": self.min_torque, "wind": self.wind_estimator is not None,
-                "localisation": self.localiser is not None, "detectors": list(self.detector_names)}
+                "localisation": self.localiser is not None, "detectors": list(self.detector_names),
+                **({"model_residual_force_N": self.model_residual_force.tolist()} if self.wind_estimator
+                   else {})}
 
     # ---------------------------------------------------------------------------------- state
     def reset(self) -> None:

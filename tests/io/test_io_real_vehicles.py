@@ -391,6 +391,38 @@ def test_vehicle_file_actuator_and_aero_round_trip(tmp_path, pwm_result):
     assert b.identification["thrust_curve"]["input"] == "pwm"
 
 
+def test_the_models_stated_residual_widens_the_contact_test(tmp_path, pwm_result):
+    """``[aero] residual_force_N`` (what identify states: per axis the RMS over speed bins of the fit's
+    median residuals) is added to the contact test's variance: a remainder of 3 of those sigmas on
+    z no longer trips it; a bad value is a named error."""
+    from aerowrench.observer import Observer, ObserverConfig
+    from aerowrench.sensors import REALISTIC
+
+    r = pwm_result
+    aero = {"rho": 1.225, "d_xy": 1e-4, "d_z": 0.0, "cd_area": 0.02, "k_inflow": 0.0, "eta": 1.0,
+            "p_idle": 0.0}
+    cfg = ObserverConfig(wind={"model": "file", "method": "force"})
+    obs = {}
+    for name, extra in (("bare", {}), ("stated", {"residual_force_N": [0.05, 0.05, 0.3]})):
+        b = read_vehicle_bundle(write_vehicle_file(r.vehicle, tmp_path / f"{name}.toml", r,
+                                                   aero={**aero, **extra}))
+        obs[name] = Observer(cfg, b.vehicle, dt=0.01, sensors=REALISTIC, aero_model=b.aero_model())
+    d0, d1 = obs["bare"]._det.var0, obs["stated"]._det.var0
+    np.testing.assert_allclose(d1 - d0, [0.05**2, 0.05**2, 0.3**2, 0, 0, 0], rtol=1e-12)
+    assert obs["stated"].describe()["model_residual_force_N"] == [0.05, 0.05, 0.3]
+    # a 0.9 N vertical remainder: far past the bare test's threshold, within the stated model error's
+    stat = {k: float(0.9**2 / (o._det.var0[2])) for k, o in obs.items()}
+    assert stat["bare"] > obs["bare"].chi2_threshold > stat["stated"]
+    # the observer file's own figure wins over the model's
+    given = Observer(ObserverConfig(wind={"model": "file", "method": "force", "model_residual_force": 0.1}),
+                     r.vehicle, dt=0.01, sensors=REALISTIC, aero_model=obs["stated"].wind_estimator.model)
+    np.testing.assert_allclose(given._det.var0[:3] - d0[:3], 0.01, rtol=1e-12)
+    for bad in ("x", [0.1, -1.0, 0.1], [0.1, 0.1]):
+        p = write_vehicle_file(r.vehicle, tmp_path / "bad.toml", r, aero={**aero, "residual_force_N": bad})
+        with pytest.raises(ParameterError, match="residual_force_N"):
+            read_vehicle_bundle(p).aero_model()
+
+
 def test_estimate_reads_the_aero_table_as_the_wind_model(tmp_path, pwm, pwm_result):
     from aerowrench.io.offline import LOG_DEFAULTS
 

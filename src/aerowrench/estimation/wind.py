@@ -103,6 +103,12 @@ class WindEstimatorParams:
     min_contact_force, min_contact_torque : float
         Floors of the contact-wrench test in wind (N, N·m): what the aerodynamic model's
         unsteady error (turbulence, lag) can produce alone.
+    model_residual_force : float or None
+        The aerodynamic model's own steady error (N, 1-sigma on every axis), added to the
+        variance of the contact-wrench test: what the model leaves unexplained in steady flight.
+        None: the figures the model states (``residual_force_N`` of its report, body x, y, z; an
+        identified vehicle file's ``[aero]`` table gives, per axis, the RMS over speed bins of the
+        fit's median residuals), 0 where it states none.
     release_fraction : float
         The release rule (in :class:`~aerowrench.observer.Observer`): while a contact is flagged
         the wind is held, so after the contact ends the wind's change meanwhile would keep the
@@ -166,6 +172,7 @@ class WindEstimatorParams:
     power_test: bool = False
     min_contact_force: float = 0.25
     min_contact_torque: float = 0.02
+    model_residual_force: float | None = None
     release_fraction: float = 0.5
     reacquire_time: float = 0.3
     adapt: bool = False
@@ -193,6 +200,9 @@ class WindEstimatorParams:
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"wind.{f}", f"must be finite and > 0, got {v!r}")
+        r = self.model_residual_force
+        if r is not None and not (math.isfinite(r) and r >= 0):
+            raise ParameterError("wind.model_residual_force", f"must be finite and >= 0, got {r!r}")
         if not (self.adapt_max_airspeed > 0):  # inf: no limit
             raise ParameterError("wind.adapt_max_airspeed", f"must be > 0, got {self.adapt_max_airspeed!r}")
         if self.release_fraction >= 1.0:

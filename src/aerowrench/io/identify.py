@@ -978,6 +978,8 @@ def _fit_drag(log: MeasurementLog, acc, m: float, v_fwd_min: float, min_fwd_time
                             f"{float(np.percentile(vh[fit], 95)):.1f} m/s")
     out["residual_scale"] = scale
     pred = np.stack([X[: fit.sum()] @ b, X[fit.sum():] @ b], axis=1)
+    # per axis: the norm of the two axes' medians over sqrt(2)
+    out["residual_xy_N"] = _binned_rms(vh[fit], acc[fit, :2] - pred) * m / math.sqrt(2.0)
     _speed_report(report, vh[fit], acc[fit, :2], pred)
     return out, (f"identified from {t_fwd:.2f} s of forward flight: d_x = {out['d_x']:.4g} ± "
                  f"{out['d_x_ci']:.2g}, "
@@ -1058,7 +1060,8 @@ def _fit_inflow(log: MeasurementLog, acc, vehicle: VehicleParams, drag: dict, m_
         cov = scale**2 * np.linalg.inv(sol.jac.T @ sol.jac)
     except np.linalg.LinAlgError:
         cov = np.full((2, 2), np.inf)
-    out = {"inflow_samples": int(len(idx)), "inflow_residual_scale": scale}
+    out = {"inflow_samples": int(len(idx)), "inflow_residual_scale": scale,
+           "residual_z_N": _binned_rms(vh, r)}
     for j, key in enumerate(("d_z", "k_inflow")):
         val = float(sol.x[j] * units[j])
         std = float(math.sqrt(max(cov[j, j], 0.0)) * units[j])
@@ -1067,6 +1070,18 @@ def _fit_inflow(log: MeasurementLog, acc, vehicle: VehicleParams, drag: dict, m_
             warnings.append(f"{key}: not excited by the flight (95 % interval ±{1.96 * std:.3g} for "
                             f"{val:.3g}); largest horizontal speed {float(vh.max()):.1f} m/s")
     return out
+
+
+def _binned_rms(speed: np.ndarray, r: np.ndarray, width: float = 1.0, min_samples: int = 5) -> float:
+    """The model's steady error: RMS over ``width``-wide speed bins of the residuals' medians
+    (``r`` (N,) or (N, k): the norm of the per-column medians), bins of at least ``min_samples``."""
+    r = np.asarray(r, dtype=float).reshape(len(speed), -1)
+    meds = []
+    for lo in np.arange(0.0, float(np.nanmax(speed)) + width, width):
+        s = (speed >= lo) & (speed < lo + width)
+        if s.sum() >= min_samples:
+            meds.append(float(np.linalg.norm(np.median(r[s], axis=0))))
+    return float(np.sqrt(np.mean(np.square(meds)))) if meds else 0.0
 
 
 def _speed_report(report: dict, vh, a_xy, pred_xy, width: float = 1.0) -> None:
@@ -1213,6 +1228,10 @@ def aero_table(result: IdentificationResult, rho: float = 1.225) -> dict | None:
             "cd_area": 2.0 * k_body / rho, "cd_area_ci": 2.0 * float(d["k_body_ci"]) / rho,
             "k_inflow": float(d.get("k_inflow", 0.0)), "k_inflow_ci": float(d.get("k_inflow_ci", 0.0)),
             "eta": 1.0, "p_idle": 0.0, "power_identified": False,
+            # the model's steady error along body x, y, z (N, 1-sigma), which the contact test adds
+            # to its variance
+            "residual_force_N": [float(d.get("residual_xy_N", 0.0))] * 2
+                                + [float(d.get("residual_z_N", 0.0))],
             "source": "identified from calm-air flight (airspeed = ground velocity)"}
 
 
@@ -1285,12 +1304,22 @@ class VehicleFile:
 
         a = self.aero
         need = ("rho", "d_xy", "d_z", "cd_area", "k_inflow", "eta", "p_idle")
+        report = {"source": str(a.get("source", ""))}
+        if "residual_force_N" in a:
+            r = a["residual_force_N"]
+            ok = (isinstance(r, list) and len(r) == 3
+                  and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
+                          and x >= 0 for x in r))
+            if not ok:
+                raise ParameterError("aero.residual_force_N", "must be 3 finite numbers >= 0 (N, body x, y, "
+                                     f"z), got {r!r}")
+            report["residual_force_N"] = [float(x) for x in r]
         miss = [k for k in need if k not in a]
         if miss:
             raise ParameterError("aero", f"missing {', '.join(miss)}")
         return EstimatorAeroModel(
             vehicle=self.vehicle.name, k_f=self.vehicle.k_f, rotor_area=self.vehicle.rotor_area,
-            rotor_positions=self.vehicle.r_B, report={"source": str(a.get("source", ""))},
+            rotor_positions=self.vehicle.r_B, report=report,
             **{k: float(a[k]) for k in need})
 
 
