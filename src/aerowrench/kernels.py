@@ -431,13 +431,25 @@ def rk4_integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, 
 
 
 @nb.njit(cache=True, inline="always")
+def _est_newton(vi, V_c, V2, c0, a, c):
+    """One Newton step on Glauert's equation at the thrust ``T(v) = c0 - a v`` (:func:`est_rotor_inflow`)."""
+    u = V_c + vi
+    S = math.sqrt(V2 + u * u)
+    T = c0 - a * vi
+    pos = T > 0.0
+    g = vi * S - (T if pos else 0.0) * c
+    dg = S + vi * u / max(S, 1e-12) + (a * c if pos else 0.0)
+    return max(vi - g / max(dg, 1e-12), 0.0)
+
+
+@nb.njit(cache=True, inline="always")
 def est_rotor_inflow(w, V_c, V2, k_f, c, k_inflow, nit):
     """The estimator's thrust ``T`` (N), hover induced velocity ``v_h0`` and induced velocity ``v_i`` (m/s).
 
     One rotor at speed ``w`` = ``|ϖ|`` (rad/s) in the airspeed of the CoM: axial ``V_c`` (m/s, + in
     climb), in-plane ``V2`` = ``V_xy²``; ``c = 1/(2ρA)``. ``T = max(0, k_f ϖ² - k_λ ϖ (V_c + v_i -
     v_h0))`` with ``v_i`` from Glauert's equation at that thrust: ``T`` eliminated, ``nit`` Newton
-    steps from the hover value (normal working state only).
+    steps (:func:`_est_newton`) from the hover value (normal working state only).
     """
     T0 = k_f * w * w
     vh0 = math.sqrt(T0 * c)
@@ -445,14 +457,39 @@ def est_rotor_inflow(w, V_c, V2, k_f, c, k_inflow, nit):
     c0 = T0 + a * (vh0 - V_c)
     vi = vh0
     for _ in range(nit):
-        u = V_c + vi
-        S = math.sqrt(V2 + u * u)
-        T = c0 - a * vi
-        pos = T > 0.0
-        g = vi * S - (T if pos else 0.0) * c
-        dg = S + vi * u / max(S, 1e-12) + (a * c if pos else 0.0)
-        vi = max(vi - g / max(dg, 1e-12), 0.0)
+        vi = _est_newton(vi, V_c, V2, c0, a, c)
     return max(c0 - a * vi, 0.0), vh0, vi
+
+
+@nb.njit(cache=True, inline="always")
+def _est_body_drag(v, rho, cd_area, f, m):
+    """Start of :func:`est_model`: ``f`` = the body drag, ``m`` = 0; returns ``(V_c, V_xy²)``."""
+    Vc = -v[2]
+    V2 = v[0] * v[0] + v[1] * v[1]
+    sp = math.sqrt(V2 + v[2] * v[2])
+    f[0] = -0.5 * rho * cd_area * sp * v[0]
+    f[1] = -0.5 * rho * cd_area * sp * v[1]
+    f[2] = -0.5 * rho * cd_area * sp * v[2]
+    m[0] = 0.0
+    m[1] = 0.0
+    m[2] = 0.0
+    return Vc, V2
+
+
+@nb.njit(cache=True, inline="always")
+def _est_rotor_add(i, wi, T, vi, Vc, v, k_f, rpos, d_xy, d_z, f, m):
+    """Rotor ``i``'s part of :func:`est_model` added to ``f``, ``m``; returns its ideal power ``P_a`` (W)."""
+    fx = -wi * d_xy * v[0]
+    fy = -wi * d_xy * v[1]
+    fz = -wi * d_z * v[2] - (T - k_f * wi * wi)
+    f[0] += fx
+    f[1] += fy
+    f[2] += fz
+    rx, ry, rz = rpos[i, 0], rpos[i, 1], rpos[i, 2]
+    m[0] += ry * fz - rz * fy
+    m[1] += rz * fx - rx * fz
+    m[2] += rx * fy - ry * fx
+    return T * (vi + Vc)
 
 
 @nb.njit(cache=True)
@@ -468,29 +505,11 @@ def est_model(w, v, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_i
     """
     n = w.shape[0]
     c = 1.0 / (2.0 * rho * area)
-    Vc = -v[2]
-    V2 = v[0] * v[0] + v[1] * v[1]
-    sp = math.sqrt(V2 + v[2] * v[2])
-    f[0] = -0.5 * rho * cd_area * sp * v[0]
-    f[1] = -0.5 * rho * cd_area * sp * v[1]
-    f[2] = -0.5 * rho * cd_area * sp * v[2]
-    m[0] = 0.0
-    m[1] = 0.0
-    m[2] = 0.0
+    Vc, V2 = _est_body_drag(v, rho, cd_area, f, m)
     for i in range(n):
         wi = abs(w[i])
         T, vh0, vi = est_rotor_inflow(wi, Vc, V2, k_f, c, k_inflow, nit)
-        fx = -wi * d_xy * v[0]
-        fy = -wi * d_xy * v[1]
-        fz = -wi * d_z * v[2] - (T - k_f * wi * wi)
-        f[0] += fx
-        f[1] += fy
-        f[2] += fz
-        rx, ry, rz = rpos[i, 0], rpos[i, 1], rpos[i, 2]
-        m[0] += ry * fz - rz * fy
-        m[1] += rz * fx - rx * fz
-        m[2] += rx * fy - ry * fx
-        Pa = T * (vi + Vc)
+        Pa = _est_rotor_add(i, wi, T, vi, Vc, v, k_f, rpos, d_xy, d_z, f, m)
         P[i] = p_idle + Pa / eta
         if rotor is not None:
             rotor[i, 0] = T
@@ -507,6 +526,109 @@ def est_model_batch(W, V, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, et
     for k in range(W.shape[0]):
         est_model(W[k], V[k], k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
                   f[k], m[k], P[k], rotor[k])
+
+
+@nb.njit(cache=True)
+def _est_inflow_lockstep(w, VV, K, k_f, c, k_inflow, nit, L):
+    """:func:`est_rotor_inflow` of every rotor ``w`` (n,) at each of the airspeeds ``VV[:K]`` (K, 3).
+
+    The ``K n`` Newton iterations run side by side (each the same operations as the rotor's own
+    solve, so the same numbers to the last bit, but independent chains the processor overlaps).
+    ``L`` (6, >= K n) scratch; on return ``L[0, k n + i]`` is ``v_i`` and ``L[5, k n + i]`` ``T``.
+    """
+    n = w.shape[0]
+    VI, C0, AA, VC, V2 = L[0], L[1], L[2], L[3], L[4]
+    for k in range(K):
+        Vc = -VV[k, 2]
+        v2 = VV[k, 0] * VV[k, 0] + VV[k, 1] * VV[k, 1]
+        for i in range(n):
+            j = k * n + i
+            wi = abs(w[i])
+            T0 = k_f * wi * wi
+            vh0 = math.sqrt(T0 * c)
+            a = k_inflow * wi
+            C0[j] = T0 + a * (vh0 - Vc)
+            AA[j] = a
+            VC[j] = Vc
+            V2[j] = v2
+            VI[j] = vh0
+    nk = K * n
+    for _ in range(nit):
+        for j in range(nk):
+            VI[j] = _est_newton(VI[j], VC[j], V2[j], C0[j], AA[j], c)
+    TT = L[5]
+    for j in range(nk):
+        TT[j] = max(C0[j] - AA[j] * VI[j], 0.0)
+
+
+@nb.njit(cache=True, inline="always")
+def _est_model_solved(w, v, L, k, k_f, rho, rpos, d_xy, d_z, cd_area, eta, p_idle, f, m, P):
+    """:func:`est_model` at airspeed ``v`` (3,) from the inflow solved by :func:`_est_inflow_lockstep`
+    at that airspeed (index ``k``): the same numbers."""
+    n = w.shape[0]
+    Vc, V2 = _est_body_drag(v, rho, cd_area, f, m)
+    for i in range(n):
+        wi = abs(w[i])
+        Pa = _est_rotor_add(i, wi, L[5, k * n + i], L[0, k * n + i], Vc, v, k_f, rpos, d_xy, d_z, f, m)
+        P[i] = p_idle + Pa / eta
+
+
+@nb.njit(cache=True)
+def _lu_factor(A, nn, piv):
+    """LU factorisation with partial pivoting of ``A[:nn, :nn]`` in place, row swaps in ``piv``."""
+    for k in range(nn):
+        p = k
+        amax = abs(A[k, k])
+        for i in range(k + 1, nn):
+            if abs(A[i, k]) > amax:
+                amax = abs(A[i, k])
+                p = i
+        piv[k] = p
+        if amax == 0.0:
+            raise np.linalg.LinAlgError("Matrix is singular to machine precision.")
+        if p != k:
+            for j in range(nn):
+                A[k, j], A[p, j] = A[p, j], A[k, j]
+        d = A[k, k]
+        for i in range(k + 1, nn):
+            li = A[i, k] / d
+            A[i, k] = li
+            for j in range(k + 1, nn):
+                A[i, j] -= li * A[k, j]
+
+
+@nb.njit(cache=True)
+def _lu_solve(A, nn, piv, b):
+    """Solve ``A x = b`` in place in ``b[:nn]`` (1-D) with the factors of :func:`_lu_factor`."""
+    for k in range(nn):
+        p = piv[k]
+        if p != k:
+            b[k], b[p] = b[p], b[k]
+    for i in range(nn):
+        s = b[i]
+        for j in range(i):
+            s -= A[i, j] * b[j]
+        b[i] = s
+    for i in range(nn - 1, -1, -1):
+        s = b[i]
+        for j in range(i + 1, nn):
+            s -= A[i, j] * b[j]
+        b[i] = s / A[i, i]
+
+
+@nb.njit(cache=True)
+def _spd_quad(S, lo, nn, y, A, piv, b):
+    """``yᵀ S[lo:lo+nn, lo:lo+nn]⁻¹ y`` for ``y`` (nn,); scratch ``A`` (>= nn, >= nn), ``b`` (>= nn,)."""
+    for i in range(nn):
+        b[i] = y[i]
+        for j in range(nn):
+            A[i, j] = S[lo + i, lo + j]
+    _lu_factor(A, nn, piv)
+    _lu_solve(A, nn, piv, b)
+    s = 0.0
+    for i in range(nn):
+        s += y[i] * b[i]
+    return s
 
 
 @nb.njit(cache=True)
@@ -541,18 +663,45 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     force was used, the model force (world: aerodynamic plus the force-balance gain's correction)
     and torque (body) at the updated state, the NIS of the power innovations, that correction
     ``(g_T - 1)(f_aero + f_rotors)`` (world, N).
+
+    Cost (each sample runs this): the model's inflow at the airspeed and at the six of the
+    central-difference Jacobian is solved in one lockstep pass (:func:`_est_inflow_lockstep`, the
+    same numbers as seven :func:`est_model` calls), the linear algebra is written out for these
+    small systems (innovation covariance formed once, its blocks reused; LU with partial
+    pivoting), and the scratch is two arrays per call.
     """
     n = w.shape[0]
     p = x.shape[0] - 3
     nx = 3 + p
+    M = 3 + n  # force (3) and power (n) measurements
+    M1 = M + 1  # and the pseudo-measurement
+    C = max(M1, nx)
+    # scratch: the lockstep inflow (6 rows of 7 n), then matrices by rows of width C
+    L = np.empty((6, 7 * n))
+    o_vv, o_f0, o_m0, o_p0, o_fp, o_fn, o_mp, o_pp, o_pn, o_y, o_rn = 0, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16
+    o_jv = 17
+    o_h = o_jv + M
+    o_hp = o_h + M
+    o_s = o_hp + M
+    o_a = o_s + M
+    o_hsp = o_a + M1
+    o_kt = o_hsp + M1
+    o_ys = o_kt + M1
+    o_rs = o_ys + 1
+    o_b = o_rs + 1
+    o_ikh = o_b + 1
+    o_t1 = o_ikh + nx
+    Wk = np.empty((o_t1 + nx, max(C, 3, n)))
+    ip = np.empty((2, M1), dtype=np.int64)
+    piv, sel = ip[0], ip[1]
     if p > 3:
         # the vertical wind's running mean z (time constant t_vz): z <- z + a (w_z - z)
-        a = -math.expm1(-dt / t_vz)
-        x[6] += a * (x[2] - x[6])
+        az = -math.expm1(-dt / t_vz)
+        x[6] += az * (x[2] - x[6])
         for j in range(nx):
-            Pc[6, j] = (1.0 - a) * Pc[6, j] + a * Pc[2, j]
+            Pc[6, j] = (1.0 - az) * Pc[6, j] + az * Pc[2, j]
         for i in range(nx):
-            Pc[i, 6] = (1.0 - a) * Pc[i, 6] + a * Pc[i, 2]
+            Pc[i, 6] = (1.0 - az) * Pc[i, 6] + az * Pc[i, 2]
     for i in range(3):
         Pc[i, i] += q * dt
     for j in range(min(p, 3)):
@@ -567,36 +716,38 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     Tn = 0.0
     for i in range(n):
         Tn += kf_veh * w[i] * w[i]
-    vr = np.empty(3)
+    # the airspeed (body) and the six of the central differences: v ± h e_j (as v + h, then - 2h)
+    VV = Wk[o_vv:o_vv + 7]
     for i in range(3):
-        vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
-    f0 = np.empty(3)
-    m0 = np.empty(3)
-    P0 = np.empty(n)
-    dxy, cda, et = d_xy * sD, cd_area * sD, eta / gP
-    est_model(w, vr, k_f, rho, area, rpos, dxy, d_z, cda, k_inflow, et, p_idle, nit, f0, m0, P0, None)
-    # Jacobian of (f, P) w.r.t. v_r_B by central differences, then w.r.t. w_W: dv_r/dw = -R^T
-    Jv = np.empty((3 + n, 3))
-    fp = np.empty(3)
-    fmn = np.empty(3)
-    mp = np.empty(3)
-    Pp = np.empty(n)
-    Pn = np.empty(n)
+        VV[0, i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
     h = 0.05
     for j in range(3):
-        vv = vr.copy()
-        vv[j] += h
-        est_model(w, vv, k_f, rho, area, rpos, dxy, d_z, cda, k_inflow, et, p_idle, nit,
-                  fp, mp, Pp, None)
-        vv[j] -= 2 * h
-        est_model(w, vv, k_f, rho, area, rpos, dxy, d_z, cda, k_inflow, et, p_idle, nit,
-                  fmn, mp, Pn, None)
+        for i in range(3):
+            VV[1 + 2 * j, i] = VV[0, i]
+            VV[2 + 2 * j, i] = VV[0, i]
+        VV[1 + 2 * j, j] += h
+        VV[2 + 2 * j, j] = VV[1 + 2 * j, j] - 2 * h
+    c = 1.0 / (2.0 * rho * area)
+    _est_inflow_lockstep(w, VV, 7, k_f, c, k_inflow, nit, L)
+    vr = VV[0]
+    f0, m0, P0 = Wk[o_f0], Wk[o_m0], Wk[o_p0]
+    fp, fmn, mp, Pp, Pn = Wk[o_fp], Wk[o_fn], Wk[o_mp], Wk[o_pp], Wk[o_pn]
+    dxy, cda, et = d_xy * sD, cd_area * sD, eta / gP
+    _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, f0, m0, P0)
+    # Jacobian of (f, P) w.r.t. v_r_B by central differences, then w.r.t. w_W: dv_r/dw = -R^T
+    Jv = Wk[o_jv:o_jv + M]
+    for j in range(3):
+        kp, kn = 1 + 2 * j, 2 + 2 * j
+        _est_model_solved(w, VV[kp], L, kp, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, fp, mp, Pp)
+        _est_model_solved(w, VV[kn], L, kn, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, fmn, mp, Pn)
         for i in range(3):
             Jv[i, j] = (fp[i] - fmn[i]) / (2 * h)
         for i in range(n):
             Jv[3 + i, j] = (Pp[i] - Pn[i]) / (2 * h)
-    H = np.zeros((3 + n, nx))
-    for i in range(3 + n):
+    H = Wk[o_h:o_h + M]
+    for i in range(M):
+        for j in range(nx):
+            H[i, j] = 0.0
         for j in range(3):
             s = 0.0
             for k in range(3):
@@ -610,12 +761,12 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
         H[2, 3] -= gT * Tn
         for i in range(n):
             H[3 + i, 4] = P0[i] - p_idle
-        est_model(w, vr, k_f, rho, area, rpos, 0.0, d_z, 0.0, k_inflow, et, p_idle, nit, fp, mp, Pp, None)
+        # the model without drag: the same inflow (it does not depend on the drag coefficients)
+        _est_model_solved(w, vr, L, 0, k_f, rho, rpos, 0.0, d_z, 0.0, et, p_idle, fp, mp, Pp)
         if vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2] >= v_drag * v_drag:
             for i in range(3):
                 H[i, 5] = gT * (f0[i] - fp[i])
-    y = np.empty(3 + n)
-    Rn = np.empty(3 + n)
+    y, Rn = Wk[o_y], Wk[o_rn]
     for i in range(3):
         y[i] = fm[i] - gT * f0[i]
         Rn[i] = sig_f[i] ** 2 + (rel_f * abs(f0[i])) ** 2 + 1e-6
@@ -623,64 +774,138 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     for i in range(n):
         y[3 + i] = Pm[i] - P0[i]
         Rn[3 + i] = sig_p[i] ** 2
+    # the innovation covariance of every measurement, H P Hᵀ + R, once (HP = H P)
+    HP = Wk[o_hp:o_hp + M]
+    for i in range(M):
+        for j in range(nx):
+            s = 0.0
+            for k in range(nx):
+                s += H[i, k] * Pc[k, j]
+            HP[i, j] = s
+    Sa = Wk[o_s:o_s + M]
+    for i in range(M):
+        for j in range(i + 1):
+            s = 0.0
+            for k in range(nx):
+                s += HP[i, k] * H[j, k]
+            Sa[i, j] = s
+            Sa[j, i] = s
+        Sa[i, i] += Rn[i]
+    A = Wk[o_a:o_a + M1]
+    b = Wk[o_b]
     # force NIS (before update)
-    Hf = H[:3]
-    Sf = Hf @ Pc @ Hf.T
-    for i in range(3):
-        Sf[i, i] += Rn[i]
-    yf = y[:3].copy()
-    nis_f = yf @ np.linalg.solve(Sf, yf)
+    nis_f = _spd_quad(Sa, 0, 3, y, A, piv, b)
     out[0] = nis_f
-    # power NIS (before update)
-    Hp = H[3:]
-    Sp = Hp @ Pc @ Hp.T
-    for i in range(n):
-        Sp[i, i] += Rn[3 + i]
-    yp = y[3:].copy()
-    # without power measurements (a log that has none) their innovation covariance can be singular
-    out[9] = yp @ np.linalg.solve(Sp, yp) if use_p else 0.0
+    # power NIS (before update); without power measurements (a log that has none) their
+    # innovation covariance can be singular
+    out[9] = _spd_quad(Sa, 3, n, y[3:], A, piv, b) if use_p else 0.0
     force_in = use_f and nis_f < gate_f
     v2 = vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2]
     learn = p > 0 and adapt and force_in and v2 <= v_learn * v_learn
-    sel = np.zeros(3 + n + (1 if p > 0 else 0), dtype=np.bool_)
+    nr = 0
     if force_in:
-        sel[:3] = True
+        for i in range(3):
+            sel[nr] = i
+            nr += 1
     if use_p:
-        sel[3:3 + n] = True
+        for i in range(n):
+            sel[nr] = 3 + i
+            nr += 1
     if learn and p > 3 and dt > 0.0:
-        sel[3 + n] = True
+        sel[nr] = M  # the pseudo-measurement: the vertical wind's running mean is zero
+        nr += 1
     out[1] = 0.0
-    if sel.any():
-        r = np.flatnonzero(sel)
-        nr = r.shape[0]
-        Hs = np.zeros((nr, nx))
-        ys = np.empty(nr)
-        Rs = np.zeros((nr, nr))
+    if nr > 0:
+        HsP, KT, ys, Rs = Wk[o_hsp:o_hsp + M1], Wk[o_kt:o_kt + M1], Wk[o_ys], Wk[o_rs]
+        r_vz = sig_vz * sig_vz * t_vz / dt if dt > 0.0 else 0.0
+        # S = Hs P Hsᵀ + Rs from the blocks above; Hs P (nr, nx)
         for a in range(nr):
-            if r[a] < 3 + n:
+            ra = sel[a]
+            if ra < M:
+                ys[a] = y[ra]
+                Rs[a] = Rn[ra]
                 for j in range(nx):
-                    Hs[a, j] = H[r[a], j]
-                ys[a] = y[r[a]]
-                Rs[a, a] = Rn[r[a]]
-            else:  # the pseudo-measurement: the vertical wind's running mean is zero
-                Hs[a, 6] = 1.0
+                    HsP[a, j] = HP[ra, j]
+            else:
                 ys[a] = -x[6]
-                Rs[a, a] = sig_vz * sig_vz * t_vz / dt
-        S = Hs @ Pc @ Hs.T + Rs
-        K = Pc @ Hs.T @ np.linalg.inv(S)
-        if p > 0 and not learn:
+                Rs[a] = r_vz
+                for j in range(nx):
+                    HsP[a, j] = Pc[6, j]
+        for a in range(nr):
+            ra = sel[a]
+            for bb in range(nr):
+                rb = sel[bb]
+                if ra < M and rb < M:
+                    A[a, bb] = Sa[ra, rb]
+                elif ra < M:
+                    A[a, bb] = HP[ra, 6]
+                elif rb < M:
+                    A[a, bb] = HP[rb, 6]
+                else:
+                    A[a, bb] = Pc[6, 6] + Rs[a]
+        _lu_factor(A, nr, piv)
+        # the gain K = P Hsᵀ S⁻¹, as Kᵀ = S⁻¹ (Hs P)
+        for j in range(nx):
+            for a in range(nr):
+                b[a] = HsP[a, j]
+            _lu_solve(A, nr, piv, b)
+            for a in range(nr):
+                KT[a, j] = b[a]
+        schmidt = p > 0 and not learn
+        if schmidt:
             # the gains held: a Schmidt update (valid for any gain matrix, Joseph form)
             for j in range(3, nx):
                 for a in range(nr):
-                    K[j, a] = 0.0
-            IKH = np.eye(nx) - K @ Hs
-            x += K @ ys
-            Pc[:, :] = IKH @ Pc @ IKH.T + K @ Rs @ K.T
+                    KT[a, j] = 0.0
+        for j in range(nx):
+            s = 0.0
+            for a in range(nr):
+                s += KT[a, j] * ys[a]
+            x[j] += s
+        if schmidt:
+            IKH, T1 = Wk[o_ikh:o_ikh + nx], Wk[o_t1:o_t1 + nx]
+            for i in range(nx):
+                for j in range(nx):
+                    s = 1.0 if i == j else 0.0
+                    for a in range(nr):
+                        ra = sel[a]
+                        s -= KT[a, i] * (H[ra, j] if ra < M else (1.0 if j == 6 else 0.0))
+                    IKH[i, j] = s
+            for i in range(nx):
+                for j in range(nx):
+                    s = 0.0
+                    for k in range(nx):
+                        s += IKH[i, k] * Pc[k, j]
+                    T1[i, j] = s
+            for i in range(nx):
+                for j in range(nx):
+                    s = 0.0
+                    for k in range(nx):
+                        s += T1[i, k] * IKH[j, k]
+                    for a in range(nr):
+                        s += KT[a, i] * Rs[a] * KT[a, j]
+                    Pc[i, j] = s
         else:
-            x += K @ ys
-            Pc[:, :] = (np.eye(nx) - K @ Hs) @ Pc
-        Pc[:, :] = 0.5 * (Pc + Pc.T)
-        out[1] = ys @ np.linalg.solve(S, ys)
+            # P <- (I - K Hs) P = P - K (Hs P)
+            for i in range(nx):
+                for j in range(nx):
+                    s = 0.0
+                    for a in range(nr):
+                        s += KT[a, i] * HsP[a, j]
+                    Pc[i, j] -= s
+        for i in range(nx):
+            for j in range(i):
+                s = 0.5 * (Pc[i, j] + Pc[j, i])
+                Pc[i, j] = s
+                Pc[j, i] = s
+        # the update's NIS, ysᵀ S⁻¹ ys
+        for a in range(nr):
+            b[a] = ys[a]
+        _lu_solve(A, nr, piv, b)
+        s = 0.0
+        for a in range(nr):
+            s += ys[a] * b[a]
+        out[1] = s
     out[2] = 1.0 if force_in else 0.0
     if p > 0:
         for j in range(3):
@@ -695,7 +920,8 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     # the model at the updated state: the wrench the estimator subtracts
     for i in range(3):
         vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
-    est_model(w, vr, k_f, rho, area, rpos, dxy, d_z, cda, k_inflow, et, p_idle, nit, f0, m0, P0, None)
+    _est_inflow_lockstep(w, VV, 1, k_f, c, k_inflow, nit, L)
+    _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, f0, m0, P0)
     # the force-balance gain's correction (g_T - 1)(f + (0, 0, -Tn)), body
     c0, c1, c2 = (gT - 1.0) * f0[0], (gT - 1.0) * f0[1], (gT - 1.0) * (f0[2] - Tn)
     for i in range(3):

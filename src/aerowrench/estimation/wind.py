@@ -31,7 +31,10 @@ wrench (SPEC §4, last paragraph; §6).
 The filter and the model evaluations run compiled (numba: :func:`aerowrench.kernels.wind_ekf_step`
 on :func:`aerowrench.kernels.est_model`, the one implementation of the estimator's model, which
 :class:`~aerowrench.aero.model.EstimatorAeroModel` also evaluates; checked against a numpy
-transcription in tests/estimation/test_wind_estimation.py), so a step costs microseconds.
+transcription in tests/estimation/test_wind_estimation.py), so a step costs microseconds (about
+2.5 µs: the filter solves the model's inflow at its seven airspeeds side by side, with
+est_model's own steps and numbers; the step is checked against a numpy transcription in
+tests/estimation/test_wind_filter_kernel.py).
 """
 
 from __future__ import annotations
