@@ -320,10 +320,20 @@ def bench_batch(n_vehicles: int, duration: float) -> dict:
     finally:
         compiled._run_group = orig
     steps = sum(r.info["steps"] * r.info["substeps"] for r in res)
+    # the kernel alone, on every core with nothing beside it (in the call above it shares the cores
+    # with the logs and metrics being made): the same runs, prepared beforehand, 256 at a time
+    alone = 0.0
+    for lo in range(0, n_vehicles, 256):
+        prepared = []
+        for kw in runs[lo:lo + 256]:
+            kw = dict(kw)
+            prepared.append(compiled._prepare(kw.pop("vehicle"), kw.pop("trajectory"), kw.pop("disturbances"),
+                                              kw.pop("config"), **kw))
+        alone += compiled._run_group(prepared, os.cpu_count() or 1)[2]
     return {"vehicles": n_vehicles, "duration_s": duration, "vehicle_physics_steps": steps,
-            "threads": os.cpu_count(), "wall_s": wall, "cpu_s": cpu, "kernel_wall_s": sum(walls),
-            "steps_per_s_kernel": steps / sum(walls), "steps_per_s_wall": steps / wall,
-            "steps_per_s_cpu": steps / cpu}
+            "threads": os.cpu_count(), "wall_s": wall, "cpu_s": cpu, "kernel_wall_s": alone,
+            "kernel_in_call_wall_s": sum(walls), "steps_per_s_kernel": steps / alone,
+            "steps_per_s_wall": steps / wall, "steps_per_s_cpu": steps / cpu}
 
 
 def print_table(res: dict) -> None:
@@ -367,7 +377,7 @@ def print_table(res: dict) -> None:
     if batch is not None:
         head = f"batch, {batch['vehicles']} vehicles × {batch['duration_s']:g} s, {batch['threads']} threads"
         rows += [
-            (f"{head}: vehicle-physics-steps/s, kernel", f"{batch['steps_per_s_kernel']:.3g}"),
+            (f"{head}: vehicle-physics-steps/s, kernel alone", f"{batch['steps_per_s_kernel']:.3g}"),
             (f"{head}: the same, whole call (wall / CPU)",
              f"{batch['steps_per_s_wall']:.3g} / {batch['steps_per_s_cpu']:.3g}  "
              f"{met(batch['steps_per_s_wall'], AIM_BATCH_STEPS_PER_S)}"),

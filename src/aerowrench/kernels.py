@@ -964,7 +964,7 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "flying_omega2", "release_floor2", "release_keep2", "reacquire_time", "sigma_p0",
                "saturation_disarms", "adapt_q", "adapt_q_drag", "adapt_bound", "adapt_bound_drag",
                "adapt_vertical_window", "adapt_vertical_sigma", "adapt_drag_airspeed",
-               "adapt_max_airspeed")
+               "adapt_max_airspeed", "release_floor_m2")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
@@ -1033,7 +1033,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     wind) or (7,) (with online adaptation: the wind, the model's log-gains and the vertical wind's mean,
     :func:`wind_ekf_step`) and its covariance ``WP``, last accepted sample per channel ``last_has``
     (7,), ``last_t`` (7,), ``last_val`` (7, max(4, n)), the release rule's ring of the last ``M``
-    samples' ``(f_ext_W, f_contact_W, previous flag)`` ``HIST`` (M, 7) (wind mode), ``counts`` (12,)
+    samples' ``(f_ext_W, f_contact_W, previous flag, m_ext_B, m_contact_B, saturated)`` ``HIST``
+    (M, 14) (wind mode), ``counts`` (12,)
     int: dropped per channel and clock, coasted, invalid, saturated, model-invalid samples. Output:
     ``out`` (:data:`OBS_OUT_SIZE`, N) (:data:`OBS_OUT`), one contiguous row per quantity.
     """
@@ -1315,17 +1316,44 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             for i in range(3):
                 HIST[idx, i] = S[i] + S[27 + i] if has_aero else S[i]
                 HIST[idx, 3 + i] = S[i]
+                HIST[idx, 7 + i] = S[3 + i] + S[30 + i] if has_aero else S[3 + i]
+                HIST[idx, 10 + i] = S[3 + i]
             HIST[idx, 6] = S[21]
+            HIST[idx, 13] = 1.0 if saturated else 0.0
             S[41], S[42] = hlen, head
             if S[21] > 0.5 and hlen > M - 1 and HIST[head, 6] > 0.5:
                 c2 = 0.0
                 d2 = 0.0
+                c2h = 0.0
+                d2h = 0.0
+                cm2 = 0.0
+                dm2 = 0.0
                 for i in range(3):
-                    c2 += HIST[head, 3 + i] * HIST[head, 3 + i]
+                    ci = HIST[head, 3 + i]
                     fe = S[i] + S[27 + i] if has_aero else S[i]
-                    d = fe - HIST[head, i] + HIST[head, 3 + i]
+                    d = fe - HIST[head, i] + ci
+                    c2 += ci * ci
                     d2 += d * d
-                if c2 > fp[48] and d2 <= fp[49] * c2:
+                    if i < 2:
+                        c2h += ci * ci
+                        d2h += d * d
+                    cm = HIST[head, 10 + i]
+                    me = S[3 + i] + S[30 + i] if has_aero else S[3 + i]
+                    d = me - HIST[head, 7 + i] + cm
+                    cm2 += cm * cm
+                    dm2 += d * d
+                release = c2 > fp[48] and d2 <= fp[49] * c2
+                if (not release and c2h > fp[48] and d2h <= fp[49] * c2h and cm2 > fp[61]
+                        and dm2 <= fp[49] * cm2):
+                    # a vertical gust may hide the force's drop: then the horizontal force and the
+                    # torque both dropped, with no rotor at a limit over the window (its transients
+                    # move the torque estimate while a contact lasts)
+                    release = True
+                    for j in range(M):
+                        if HIST[j, 13] > 0.5:
+                            release = False
+                            break
+                if release:
                     # the contact has ended: its estimate restarts from zero, the wind re-acquires
                     S[43] = t + fp[50]
                     for i in range(6):

@@ -472,8 +472,8 @@ class ObserverState(NamedTuple):
     valid : bool, the previous estimate was valid, not saturated and in the model's domain
     rearm_until : float, s: no detector fires before (recovery after an invalid, saturated or
         out-of-model stretch)
-    history : tuple of (f_ext_W, f_contact_W) of the last ``2/K`` of samples (wind mode): the
-        release rule's memory
+    history : tuple of (f_ext_W, f_contact_W, m_ext_B, m_contact_B, saturated) of the last ``2/K``
+        of samples (wind mode): the release rule's memory
     flagged_run : int, consecutive samples (this one included) on which the gating flag was up
     reacquire_until : float, s: the wind filter re-acquires from the force until then (after a
         release), the detectors off
@@ -674,6 +674,7 @@ class Observer:
         if self.wind_estimator is not None:
             wp = self.wind_estimator.params
             self._release_floor2 = wp.min_contact_force**2
+            self._release_floor_m2 = wp.min_contact_torque**2
             self._release_keep2 = (1.0 - wp.release_fraction) ** 2
         self._needs = ESTIMATOR_CHANNELS[config.estimator]
         self._needs_all = tuple(dict.fromkeys(self._needs + (WIND_CHANNELS if config.wind else ())))
@@ -804,7 +805,7 @@ class Observer:
         history, reacquire_until = st.history, st.reacquire_until
         flagged_run = st.flagged_run + 1 if st.contact else 0
         if we is not None:
-            history, release = self._release(history, f_ext, f_c, flagged_run)
+            history, release = self._release(history, (f_ext, f_c, m_ext, m_c, saturated), flagged_run)
             if release:
                 # the contact has ended: its estimate restarts from zero (instead of decaying over
                 # 1/K) and the wind filter re-acquires, from the force, what changed meanwhile
@@ -844,21 +845,32 @@ class Observer:
                         f_c, m_c, dets, contact, c_pt, c_std, valid, coasting,
                         tuple(ch for ch, g in ok.items() if not g), saturated, model_valid)
 
-    def _release(self, history: tuple, f_ext, f_c, flagged_run: int) -> tuple[tuple, bool]:
-        """The release rule (wind mode): the history with this sample, and whether a flagged contact
-        has ended: flagged throughout the last ``2/K``, over which the external force dropped by at
-        least ``release_fraction`` of the contact force estimated at its start (a contact ends in a
-        step; wind changes slowly)."""
+    def _release(self, history: tuple, sample: tuple, flagged_run: int) -> tuple[tuple, bool]:
+        """The release rule (wind mode): the history with this ``sample`` ``(f_ext_W, f_contact_W,
+        m_ext_B, m_contact_B, saturated)``, and whether a flagged contact has ended: flagged
+        throughout the last ``2/K``, over which the external force dropped by at least
+        ``release_fraction`` of the contact force estimated at its start (a contact ends in a step;
+        wind changes slowly). In turbulence a vertical gust (the inflow) moves the vertical
+        aerodynamic force by up to a newton within a second, and may hide the drop: then the
+        horizontal force and the torque having both dropped so, with no rotor at a limit over the
+        window (its transients move the torque estimate while a contact lasts), release too."""
         n = self._release_n
-        history = (history + ((f_ext, f_c),))[-(n + 1):]
+        history = (history + (sample,))[-(n + 1):]
         if flagged_run <= n:  # flagged throughout the window (n + 1 samples), not a flicker
             return history, False
-        f_old, c_old = history[0]
-        c2 = float(c_old @ c_old)
-        if c2 <= self._release_floor2:
-            return history, False
-        d = f_ext - f_old + c_old  # what the drop leaves of the old contact force
-        return history, float(d @ d) <= self._release_keep2 * c2
+        f_ext, _, m_ext, _, _ = sample
+        f_old, c_old, m_old, cm_old, _ = history[0]
+
+        def dropped(now, old, c, floor2):
+            c2 = float(c @ c)
+            d = now - old + c  # what the drop leaves of the old contact force (torque)
+            return c2 > floor2 and float(d @ d) <= self._release_keep2 * c2
+
+        if dropped(f_ext, f_old, c_old, self._release_floor2):
+            return history, True
+        return history, (dropped(f_ext[:2], f_old[:2], c_old[:2], self._release_floor2)
+                         and dropped(m_ext, m_old, cm_old, self._release_floor_m2)
+                         and not any(h[4] for h in history))
 
     def _domain(self, omega, held: Measurement | None, wind_W) -> tuple[bool, bool]:
         """(saturated, model_valid) of one sample's accepted rotor speeds and estimated airspeed."""
@@ -949,6 +961,7 @@ class Observer:
                       rotor_area=mo.rotor_area, d_xy=mo.d_xy, d_z=mo.d_z, cd_area=mo.cd_area,
                       k_inflow=mo.k_inflow, eta=mo.eta, p_idle=mo.p_idle, power_window=wp.power_window,
                       release_floor2=self._release_floor2, release_keep2=self._release_keep2,
+                      release_floor_m2=self._release_floor_m2,
                       reacquire_time=wp.reacquire_time, sigma_p0=wp.sigma_p0, adapt_q=wp.adapt_q,
                       adapt_q_drag=wp.adapt_q_drag, adapt_bound=wp.adapt_bound,
                       adapt_bound_drag=wp.adapt_bound_drag, adapt_vertical_window=wp.adapt_vertical_window,
@@ -990,7 +1003,7 @@ class Observer:
               "WP": np.eye(3) if ws is None else np.array(ws.P, float),
               "last_has": np.zeros(7, bool), "last_t": np.zeros(7),
               "last_val": np.zeros((7, max(4, self.vehicle.n_rotors))),
-              "HIST": np.zeros((1 if we is None else self._release_n + 1, 7))}
+              "HIST": np.zeros((1 if we is None else self._release_n + 1, 14))}
         self._run_state = ks
         return ks
 

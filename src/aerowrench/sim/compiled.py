@@ -684,6 +684,10 @@ _ARGS = ("X", "OMG", "VI", "VP", "VJ", "VJI", "VR", "VS", "VA", "VD", "FW", "FB"
          "SIGF", "ORPOS", "NIT", "OS", "WX", "WP", "LH", "LT", "LV", "HIST", "COUNTS")
 
 
+#: the per-physics-step inputs (B, K, S, ...), the large ones
+_SPARSE = frozenset({"FW", "FB", "MB", "MC", "WIND"})
+
+
 def _stack(runs: list[_Run]) -> dict:
     """The runs' arrays with a leading vehicle axis (disturbance points and faults padded, inactive)."""
     D = max(r.arrays["PB"].shape[0] for r in runs)
@@ -704,7 +708,14 @@ def _stack(runs: list[_Run]) -> dict:
             elif name == "FACT" and v.shape[1] < F:
                 v = np.concatenate([v, np.zeros((v.shape[0], F - v.shape[1]), bool)], axis=1)
             parts.append(v)
-        out[name] = np.ascontiguousarray(np.stack(parts))
+        if name in _SPARSE:  # often all zero (calm air, no torque, no body force): only the others copied
+            arr = np.zeros((len(parts),) + parts[0].shape, dtype=parts[0].dtype)
+            for i, v in enumerate(parts):
+                if v.any():
+                    arr[i] = v
+            out[name] = arr
+        else:
+            out[name] = np.ascontiguousarray(np.stack(parts))
     return out
 
 
@@ -732,44 +743,149 @@ def _run_group(runs: list[_Run], threads: int = 1) -> tuple[dict, np.ndarray, fl
     return a, OUT, time.perf_counter() - t0
 
 
+@dataclass(frozen=True)
+class _LogColumns:
+    """Where each column of a compiled run's log comes from (one per rotor count, power, wind, detectors).
+
+    The log is two blocks, floats (F, K) and booleans (B, K), one row per column: ``f_dst`` rows of
+    the float block are the kernel's output columns ``f_src`` (``b_dst``/``b_src``: the booleans,
+    output > 0.5); ``extra`` names the rows filled otherwise (time, wind, reference, truth flags,
+    thresholds) and ``obs_contact`` the output column of the observer's contact flag.
+    """
+
+    columns: tuple
+    index: object
+    float_at: np.ndarray
+    bool_at: np.ndarray
+    float_names: tuple
+    bool_names: tuple
+    f_dst: np.ndarray
+    f_src: np.ndarray
+    b_dst: np.ndarray
+    b_src: np.ndarray
+    extra: dict
+
+
+_LOG_COLUMNS: dict = {}
+
+
+def _log_columns(n: int, has_power: bool, wind_mode: bool, detectors: tuple) -> _LogColumns:
+    """The :class:`_LogColumns` of a log (made once per layout, shared by the runs that have it)."""
+    key = (n, has_power, wind_mode, detectors)
+    lay = _LOG_COLUMNS.get(key)
+    if lay is not None:
+        return lay
+    import pandas as pd
+
+    from ..kernels import OBS_OUT
+    from . import schema
+
+    cols = (schema.columns(n, optional=has_power, localisation=False, wind=wind_mode)
+            + [c for d in detectors for c in schema.detector_columns(d)])
+    L = log_layout(n)
+    o_obs = L["obs"].start
+    src: dict[str, int] = {}  # float column -> output column
+    bsrc: dict[str, int] = {}  # boolean column -> output column (> 0.5)
+
+    def at(base, start, comps):
+        for j, c in enumerate(schema.expand(base, comps, n)):
+            src[c] = start + j
+
+    X3, XQ, R = schema.XYZ, schema.WXYZ, "rotors"
+    for base, off, comps in (("true_p_W", 0, X3), ("true_v_W", 3, X3), ("true_q_WB", 6, XQ),
+                             ("true_w_B", 10, X3)):
+        at(base, L["x"].start + off, comps)
+    at("true_omega", L["omega"].start, R)
+    for base in ("f_ext_W", "m_ext_B", "f_contact_W", "m_contact_B", "f_aero_W", "m_aero_B"):
+        at(f"true_{base}", L[base].start, X3)
+    at("true_power", L["power"].start, R)
+    at("true_aero_power", L["aero_power"].start, R)
+    for base in ("meas_acc_B", "meas_gyro_B", "meas_p_W", "meas_v_W", "cmd_m_B"):
+        at(base, L[base].start, X3)
+    at("meas_q_WB", L["meas_q_WB"].start, XQ)
+    for base in ("meas_omega", "meas_power", "cmd_omega"):
+        at(base, L[base].start, R)
+    src["cmd_thrust"] = L["cmd_thrust"].start
+    bsrc["cmd_compensating"] = L["cmd_compensating"].start
+    for base in ("f_ext_W", "m_ext_B", "wind_W", "f_aero_W", "m_aero_B", "f_contact_W", "m_contact_B"):
+        at(f"est_{base}", o_obs + OBS_OUT[base], X3)
+    for base in ("valid", "saturated", "model_valid"):
+        bsrc[f"est_{base}"] = o_obs + OBS_OUT[base]
+    for d in detectors:
+        key_ = "contact" if d == "contact" else f"{d}_flag"
+        bsrc[f"det_{d}_flag"] = o_obs + OBS_OUT[key_]
+        if d != "contact":
+            src[f"det_{d}_stat"] = o_obs + OBS_OUT[f"{d}_stat"]
+    bool_cols = {"true_contact", "true_disturbed", *bsrc}
+    float_names = tuple(c for c in cols if c not in bool_cols)
+    bool_names = tuple(c for c in cols if c in bool_cols)
+    pos = {c: i for i, c in enumerate(cols)}
+    frow = {c: i for i, c in enumerate(float_names)}
+    brow = {c: i for i, c in enumerate(bool_names)}
+    f_pairs = [(frow[c], src[c]) for c in float_names if c in src]
+    b_pairs = [(brow[c], bsrc[c]) for c in bool_names if c in bsrc]
+    extra = {c: frow[c] for c in float_names if c not in src}
+    extra.update((c, brow[c]) for c in ("true_contact", "true_disturbed"))
+    for base in ("true_wind_W", "ref_p_W", "ref_v_W", "ref_a_W"):
+        extra[base] = [frow[c] for c in schema.expand(base, X3, n)]
+    extra["obs_contact"] = o_obs + OBS_OUT["contact"]
+    lay = _LogColumns(
+        columns=tuple(cols), index=pd.Index(cols), float_at=np.array([pos[c] for c in float_names], np.intp),
+        bool_at=np.array([pos[c] for c in bool_names], np.intp), float_names=float_names,
+        bool_names=bool_names, f_dst=np.array([p[0] for p in f_pairs], np.intp),
+        f_src=np.array([p[1] for p in f_pairs], np.intp),
+        b_dst=np.array([p[0] for p in b_pairs], np.intp), b_src=np.array([p[1] for p in b_pairs], np.intp),
+        extra=extra)
+    _LOG_COLUMNS[key] = lay
+    return lay
+
+
+#: observer configurations with the run's sensor noise, by the (frozen) settings they are made of
+_OBSERVER_CONFIGS: dict = {}
+
+
+def _observer_config(ocfg, sensors):
+    """``info["observer_config"]`` of a run as the harness gives it (one frozen object per settings)."""
+    if ocfg.noise is not None:
+        return ocfg
+    key = (id(ocfg), id(sensors))
+    hit = _OBSERVER_CONFIGS.get(key)
+    if hit is None or hit[0] is not ocfg or hit[1] is not sensors:
+        from .harness import _noise_spec
+
+        if len(_OBSERVER_CONFIGS) >= 64:
+            _OBSERVER_CONFIGS.clear()
+        hit = _OBSERVER_CONFIGS[key] = (ocfg, sensors, ocfg.updated(noise=_noise_spec(sensors)))
+    return hit[2]
+
+
 def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     """The :class:`~aerowrench.sim.harness.SimResult` of vehicle ``b`` of a kernel call."""
-    from ..kernels import OBS_CHANNELS, OBS_OUT
+    from ..kernels import OBS_CHANNELS
     from . import schema
-    from .harness import SimResult, _noise_spec
+    from .harness import SimResult
     from .metrics import compute_metrics
 
     m = run.meta
     cfg, observer, vehicle, dist = m["cfg"], m["observer"], m["vehicle"], m["dist"]
     n = vehicle.n_rotors
-    L = log_layout(n)
-    O = OUT[b]
     has_power = m["has_power"]
     wind_mode = observer.wind_estimator is not None
-    cols = (schema.columns(n, optional=has_power, localisation=False, wind=wind_mode)
-            + [c for d in observer.detector_names for c in schema.detector_columns(d)])
+    lay = _log_columns(n, has_power, wind_mode, tuple(observer.detector_names))
+    O = OUT[b]
     K = O.shape[0]
-    v: dict[str, np.ndarray] = {"t": m["t"]}
-
-    def put(base, arr, comps):
-        names = schema.expand(base, comps, n)
-        arr = arr.reshape(K, -1)
-        for j, c in enumerate(names):
-            v[c] = arr[:, j]
-
-    X3, XQ, R = schema.XYZ, schema.WXYZ, "rotors"
-    x = O[:, L["x"]]
-    put("true_p_W", x[:, 0:3], X3)
-    put("true_v_W", x[:, 3:6], X3)
-    put("true_q_WB", x[:, 6:10], XQ)
-    put("true_w_B", x[:, 10:13], X3)
-    put("true_omega", O[:, L["omega"]], R)
-    for base in ("f_ext_W", "m_ext_B", "f_contact_W", "m_contact_B", "f_aero_W", "m_aero_B"):
-        put(f"true_{base}", O[:, L[base]], X3)
-    put("true_wind_W", m["W0"], X3)
-    if has_power:
-        put("true_power", O[:, L["power"]], R)
-        put("true_aero_power", O[:, L["aero_power"]], R)
+    OT = O.T
+    FB = np.empty((len(lay.float_at), K))
+    BB = np.empty((len(lay.bool_at), K), dtype=bool)
+    FB[lay.f_dst] = OT[lay.f_src]
+    BB[lay.b_dst] = OT[lay.b_src] > 0.5
+    e = lay.extra
+    FB[e["t"]] = m["t"]
+    FB[e["true_wind_W"]] = m["W0"].T
+    for base, key in (("ref_p_W", "RP"), ("ref_v_W", "RV"), ("ref_a_W", "RA")):
+        FB[e[base]] = run.arrays[key].T
+    FB[e["ref_yaw"]] = run.arrays["RYAW"]
+    L = log_layout(n)
     f_ext, m_ext = O[:, L["f_ext_W"]], O[:, L["m_ext_B"]]
     if has_power:  # the aerodynamic plant: the rest is what the disturbances (or a plant's own loads) add
         f_other, m_other = f_ext - O[:, L["f_aero_W"]], m_ext - O[:, L["m_aero_B"]]
@@ -779,45 +895,19 @@ def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     def nonzero(*arrs):
         return np.any(np.concatenate([np.abs(q) > 1e-9 for q in arrs], axis=1), axis=1)
 
-    v["true_contact"] = m["contact_on"] | nonzero(O[:, L["f_contact_W"]], O[:, L["m_contact_B"]])
-    v["true_disturbed"] = m["any_dist"] | nonzero(f_other, m_other)
-    tr_p, tr_v, tr_a, tr_yaw = (run.arrays[k] for k in ("RP", "RV", "RA", "RYAW"))
-    put("ref_p_W", tr_p, X3)
-    put("ref_v_W", tr_v, X3)
-    put("ref_a_W", tr_a, X3)
-    v["ref_yaw"] = tr_yaw
-    for base in ("meas_acc_B", "meas_gyro_B", "meas_p_W", "meas_v_W"):
-        put(base, O[:, L[base]], X3)
-    put("meas_q_WB", O[:, L["meas_q_WB"]], XQ)
-    put("meas_omega", O[:, L["meas_omega"]], R)
-    if has_power:
-        put("meas_power", O[:, L["meas_power"]], R)
-    v["cmd_thrust"] = O[:, L["cmd_thrust"]][:, 0]
-    put("cmd_m_B", O[:, L["cmd_m_B"]], X3)
-    put("cmd_omega", O[:, L["cmd_omega"]], R)
-    v["cmd_compensating"] = O[:, L["cmd_compensating"]][:, 0] > 0.5
-    # the observer's outputs, as Observer.run names them
-    ob = O[:, L["obs"]].T
-    for base in ("f_ext_W", "m_ext_B", "wind_W", "f_aero_W", "m_aero_B", "f_contact_W", "m_contact_B"):
-        for j, c in enumerate(X3):
-            v[f"est_{base}_{c}"] = ob[OBS_OUT[base] + j]
-    for base in ("valid", "saturated", "model_valid"):
-        v[f"est_{base}"] = ob[OBS_OUT[base]] > 0.5
-    contact = ob[OBS_OUT["contact"]] > 0.5
+    BB[e["true_contact"]] = m["contact_on"] | nonzero(O[:, L["f_contact_W"]], O[:, L["m_contact_B"]])
+    BB[e["true_disturbed"]] = m["any_dist"] | nonzero(f_other, m_other)
     dm = observer._det
     thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate, "power": dm.power_gate}
     for d in observer.detector_names:
         if d == "contact":
-            v["det_contact_stat"], v["det_contact_flag"] = contact.astype(float), contact
-            v["det_contact_threshold"] = np.full(K, 0.5)
-            continue
-        v[f"det_{d}_stat"] = ob[OBS_OUT[f"{d}_stat"]]
-        v[f"det_{d}_threshold"] = np.full(K, float(thr[d]))
-        v[f"det_{d}_flag"] = ob[OBS_OUT[f"{d}_flag"]] > 0.5
-    rec = schema.Recorder(cols, K, n)
-    for i, c in enumerate(cols):
-        rec.data[:, i] = v[c]
-    log = rec.frame()
+            FB[e["det_contact_stat"]] = OT[e["obs_contact"]] > 0.5
+            FB[e["det_contact_threshold"]] = 0.5
+        else:
+            FB[e[f"det_{d}_threshold"]] = float(thr[d])
+    columns = dict(zip(lay.float_names, FB, strict=True))
+    columns.update(zip(lay.bool_names, BB, strict=True))
+    log = schema.frame_from_blocks(lay.index, FB, lay.float_at, BB, lay.bool_at)
     # the observer's counts and state, as Observer.run keeps them
     counts = a["COUNTS"][b]
     for i, ch in enumerate(OBS_CHANNELS):
@@ -848,10 +938,10 @@ def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
         "chi2_threshold": observer.chi2_threshold,
         "discrimination": wind_mode,
         "observer": observer.describe(),
-        "observer_config": ocfg if ocfg.noise is not None else ocfg.updated(noise=_noise_spec(cfg.sensors)),
+        "observer_config": _observer_config(ocfg, cfg.sensors),
         "compiled": True,
     }
-    metrics = compute_metrics(log, cfg, info)
+    metrics = compute_metrics(columns, cfg, info)
     metrics.update(observer.stats())
     if m["progress"] is not None:
         m["progress"](1.0)
@@ -886,8 +976,13 @@ def simulate_batch(runs, *, max_batch: int = 256, threads: int | None = 1) -> li
         disturbances, winds, vehicles (parameter perturbations, e.g. ``dataclasses.replace``).
     max_batch : int
         Runs prepared and flown at a time (bounds the memory of the sampled inputs and the logs).
+        The runs go in chunks of at most ``max_batch`` (of about a sixteenth of the runs, at least 8,
+        where that is fewer): while one chunk flies, the next one is prepared and the previous one's
+        logs and metrics are made (the sampled inputs of two chunks are held at a time).
     threads : int or None
-        Threads the vehicles are split over (the kernel releases the GIL); None: one per core.
+        Threads the vehicles of a kernel call are split over (the kernel releases the GIL); None:
+        one per core. While logs and metrics are being made on the calling thread, the kernel
+        takes one thread fewer, unless the calling thread has been waiting for it.
 
     Returns
     -------
@@ -898,13 +993,17 @@ def simulate_batch(runs, *, max_batch: int = 256, threads: int | None = 1) -> li
         (:func:`compiled_reason`) runs on the Python path, with ``info["compiled_reason"]``.
         ``info["wall_time_s"]`` is its share of the kernel call's wall time.
     """
+    from concurrent.futures import ThreadPoolExecutor
+
     from .harness import simulate
 
     results: list = [None] * len(runs)
-    step = max(1, int(max_batch))
-    for lo in range(0, len(runs), step):  # prepared chunk by chunk: the sampled inputs of a chunk at a time
+    n_threads = threads or os.cpu_count() or 1
+    step = max(1, min(int(max_batch), max(8, -(-len(runs) // 16))))
+
+    def prepare(lo: int, hi: int) -> dict:
         groups: dict = {}
-        for i in range(lo, min(lo + step, len(runs))):
+        for i in range(lo, hi):
             kw = dict(runs[i])
             vehicle, trajectory = kw.pop("vehicle"), kw.pop("trajectory")
             dist, cfg = kw.pop("disturbances", ()), kw.pop("config", None)
@@ -915,8 +1014,33 @@ def simulate_batch(runs, *, max_batch: int = 256, threads: int | None = 1) -> li
                 results[i] = res
             else:
                 groups.setdefault(r.key, []).append((i, r))
-        for members in groups.values():
-            a, OUT, wall = _run_group([r for _, r in members], threads or os.cpu_count() or 1)
+        return groups
+
+    def finish(flying: list) -> float:
+        """The results of a flown chunk; returns the seconds spent waiting for its kernel calls."""
+        waited = 0.0
+        for fut, members in flying:
+            t0 = time.perf_counter()
+            a, OUT, wall = fut.result()
+            waited += time.perf_counter() - t0
             for b, (i, r) in enumerate(members):
                 results[i] = _result(r, OUT, a, b, wall / len(members))
+        return waited
+
+    # a pipeline: the kernel flies a chunk on its threads while this thread prepares the next chunk
+    # and makes the logs and metrics of the previous one (numpy and pandas, under the GIL). The
+    # kernel leaves this thread a core of its own (threads - 1) unless this thread waits for it.
+    k_threads = n_threads
+    with ThreadPoolExecutor(1) as ex:
+        flying: list = []
+        for lo in range(0, len(runs), step):
+            groups = prepare(lo, min(lo + step, len(runs)))
+            new = [(ex.submit(_run_group, [r for _, r in members], k_threads), members)
+                   for members in groups.values()]
+            if flying and n_threads > 1:
+                k_threads = n_threads if finish(flying) > 1e-3 else n_threads - 1
+            else:
+                finish(flying)
+            flying = new
+        finish(flying)
     return results

@@ -32,15 +32,57 @@ CONTACT_TOL_S = 0.5
 LATCH_S = 2.0
 
 
-def _vec(df: pd.DataFrame, base: str) -> np.ndarray:
-    return df[[f"{base}_x", f"{base}_y", f"{base}_z"]].to_numpy()
+class _Columns:
+    """A log's columns as 1-D arrays, each looked up once: a DataFrame or a mapping column -> array."""
+
+    def __init__(self, log):
+        self._log = log
+        self._got: dict[str, np.ndarray] = {}
+        self.names = list(log.columns) if isinstance(log, pd.DataFrame) else list(log)
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        a = self._got.get(name)
+        if a is None:
+            a = self._log[name]
+            a = self._got[name] = a.to_numpy() if isinstance(a, pd.Series) else np.asarray(a)
+        return a
+
+
+def _vec(log, base: str) -> np.ndarray:
+    """(N, 3) array of the columns ``base_x``, ``base_y``, ``base_z``."""
+    x, y, z = (log[f"{base}_{c}"] for c in "xyz")
+    out = np.empty((len(x), 3), dtype=np.result_type(x, y, z))
+    out[:, 0], out[:, 1], out[:, 2] = x, y, z
+    return out
+
+
+#: the smallest estimator gain of an observer configuration (frozen), by the configuration
+_MIN_GAIN: dict = {}
+
+
+def _min_gain(cfg) -> float:
+    """``min(k_f, k_m)`` of a run's estimator gains (1/s), once per observer configuration."""
+    ocfg = getattr(cfg, "observer", None)
+    hit = _MIN_GAIN.get(id(ocfg)) if ocfg is not None else None
+    if hit is not None and hit[0] is ocfg:
+        return hit[1]
+    gains = cfg.estimator_gains
+    K = min(min(gains.k_f), min(gains.k_m))
+    if ocfg is not None:
+        if len(_MIN_GAIN) >= 64:
+            _MIN_GAIN.clear()
+        _MIN_GAIN[id(ocfg)] = (ocfg, K)
+    return K
 
 
 def edges(flag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Indices of rising and falling edges of a boolean series."""
-    f = np.asarray(flag, dtype=bool).astype(int)
-    d = np.diff(np.concatenate([[0], f, [0]]))
-    return np.flatnonzero(d == 1), np.flatnonzero(d == -1)
+    f = np.asarray(flag, dtype=bool)
+    padded = np.zeros(f.size + 2, dtype=bool)
+    padded[1:-1] = f
+    # padded with False at both ends, the changes alternate: rising, falling, rising, ...
+    change = np.flatnonzero(padded[1:] != padded[:-1])
+    return change[0::2], change[1::2]
 
 
 def quiet_mask(t: np.ndarray, positive: np.ndarray, K: float, start: float = -math.inf) -> np.ndarray:
@@ -57,8 +99,21 @@ def quiet_mask(t: np.ndarray, positive: np.ndarray, K: float, start: float = -ma
     return quiet
 
 
+def _near_positive(t: np.ndarray, pos: np.ndarray, tol_s: float):
+    """(samples within ``tol_s`` of a ``pos`` stretch, its rising and falling edges, dt) of
+    :func:`flag_figures`."""
+    n = len(t)
+    dt = float(t[1] - t[0]) if n > 1 else 0.0
+    pr, pf = edges(pos)
+    near = np.zeros(n, dtype=bool)
+    for a, b in zip(pr, pf, strict=True):
+        t_on, t_off = t[a], t[b - 1] + dt
+        near |= (t >= t_on - tol_s) & (t < t_off + tol_s)
+    return near, pr, pf, dt
+
+
 def flag_figures(t: np.ndarray, flag: np.ndarray, positive: np.ndarray, tol_s: float = CONTACT_TOL_S,
-                 latch_s: float = LATCH_S) -> dict:
+                 latch_s: float = LATCH_S, *, _near=None) -> dict:
     """What a user suffers from a detector flag: false stretches, release times, latching.
 
     Every sample counts, from the first (start-up included) and during contacts: a flag-up
@@ -87,14 +142,11 @@ def flag_figures(t: np.ndarray, flag: np.ndarray, positive: np.ndarray, tol_s: f
     """
     t = np.asarray(t, dtype=float)
     flag = np.asarray(flag, dtype=bool)
-    pos = np.asarray(positive, dtype=bool)
     n = len(t)
-    dt = float(t[1] - t[0]) if n > 1 else 0.0
-    pr, pf = edges(pos)
-    near = np.zeros(n, dtype=bool)
-    for a, b in zip(pr, pf, strict=True):
-        t_on, t_off = t[a], t[b - 1] + dt
-        near |= (t >= t_on - tol_s) & (t < t_off + tol_s)
+    # ``_near``: :func:`_near_positive` of (t, positive, tol_s), made once for a log's detectors
+    if _near is None:
+        _near = _near_positive(t, np.asarray(positive, dtype=bool), tol_s)
+    near, pr, pf, dt = _near
     fr, ff = edges(flag)
     false = sum(1 for a, b in zip(fr, ff, strict=True) if not near[a:b].any())
     far_up = flag & ~near
@@ -135,7 +187,14 @@ def _maxerr(e: np.ndarray) -> float:
 def _rise_time(t, est, true, onset, frac=0.6321205588285577):
     """First time after ``onset`` the estimate's projection on the truth reaches ``frac`` of it."""
     k0 = int(np.searchsorted(t, onset))
-    for k in range(k0, len(t)):
+    # candidates found on whole arrays with a margin, each then tested sample by sample as defined
+    # (the same figure as a scan of every sample: a sample that passes is always a candidate)
+    e, tr = est[k0:], true[k0:]
+    nn = np.sqrt(np.sum(tr * tr, axis=1))
+    proj = np.sum(e * tr, axis=1)
+    slack = 1e-9 * (np.abs(e) * np.abs(tr)).sum(axis=1) + 1e-12
+    cand = np.flatnonzero((nn > 1e-9 * (1 - 1e-6)) & (proj >= frac * nn * nn - slack - 1e-9 * nn * nn))
+    for k in cand + k0:
         n = np.linalg.norm(true[k])
         if n > 1e-9 and est[k] @ true[k] / n >= frac * n:
             return float(t[k] - onset)
@@ -171,15 +230,20 @@ def _wind_metrics(log, t, contact, settle) -> dict:
     return out
 
 
-def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
-    """Metrics of one run (flat dict, JSON-ready; NaN where not applicable)."""
-    t = log["t"].to_numpy()
+def compute_metrics(log, cfg, info: dict) -> dict:
+    """Metrics of one run (flat dict, JSON-ready; NaN where not applicable).
+
+    ``log``: the run's log, a DataFrame or a mapping column name -> (N,) array (the same columns;
+    :mod:`aerowrench.sim.compiled` gives its arrays before they become the DataFrame).
+    """
+    log = _Columns(log)
+    t = log["t"]
     dt = float(t[1] - t[0]) if len(t) > 1 else cfg.dt_control
     f_t, f_e = _vec(log, "true_f_ext_W"), _vec(log, "est_f_ext_W")
     m_t, m_e = _vec(log, "true_m_ext_B"), _vec(log, "est_m_ext_B")
-    K = min(min(cfg.estimator_gains.k_f), min(cfg.estimator_gains.k_m))
+    K = _min_gain(cfg)
     settle = 3.0 / K
-    dist = log["true_disturbed"].to_numpy()
+    dist = log["true_disturbed"]
     ok = np.ones(len(t), dtype=bool)
     r, f = edges(dist)
     marks = np.concatenate([r, f])
@@ -219,7 +283,7 @@ def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
         t_end = math.nan
     m["disturbance_end_s"] = t_end
 
-    contact = log["true_contact"].to_numpy()
+    contact = log["true_contact"]
     cr, cf = edges(contact)
     if info.get("discrimination"):
         # with an aerodynamic model the detectors look for contact, not for any wrench
@@ -227,23 +291,24 @@ def compute_metrics(log: pd.DataFrame, cfg, info: dict) -> dict:
         m.update(_wind_metrics(log, t, contact, settle))
     quiet = quiet_mask(t, dist, K)
     undist_min = quiet.sum() * dt / 60.0
-    for name in sorted({c[4:-5] for c in log.columns if c.startswith("det_") and c.endswith("_flag")}):
-        flag = log[f"det_{name}_flag"].to_numpy()
+    near = _near_positive(t, np.asarray(dist, dtype=bool), CONTACT_TOL_S)
+    before_onset = t < (t[r[0]] if r.size else math.inf)
+    for name in sorted({c[4:-5] for c in log.names if c.startswith("det_") and c.endswith("_flag")}):
+        flag = log[f"det_{name}_flag"]
         lat = []
         for k in cr:
             hit = np.flatnonzero(flag[k:k + int(round(LATENCY_WINDOW_S / dt)) + 1])
             lat.append(float(hit[0] * dt) if hit.size else math.inf)
         fr, _ = edges(flag & quiet)
-        first_onset = t[r[0]] if r.size else math.inf
         m[f"{name}_detection_latency_s"] = max(lat) if lat else math.nan
         m[f"{name}_detection_latencies_s"] = lat
         m[f"{name}_true_positive_samples"] = int(np.sum(flag & dist))
         m[f"{name}_false_positive_samples"] = int(np.sum(flag & quiet))
         m[f"{name}_false_alarm_events"] = int(fr.size)
         m[f"{name}_false_alarms_per_min"] = float(fr.size / undist_min) if undist_min > 0 else math.nan
-        m[f"{name}_detected_before_onset"] = bool(np.any(flag[t < first_onset]))
+        m[f"{name}_detected_before_onset"] = bool(np.any(flag[before_onset]))
         m[f"{name}_recall"] = float(np.mean(flag[dist])) if dist.any() else math.nan
-        ff = flag_figures(t, flag, dist)
+        ff = flag_figures(t, flag, dist, _near=near)
         m[f"{name}_false_stretches"] = ff["false_stretches"]
         m[f"{name}_false_stretches_per_hour"] = (ff["false_stretches"] / (ff["exposure_s"] / 3600.0)
                                                  if ff["exposure_s"] > 0 else math.nan)

@@ -264,6 +264,41 @@ class Recorder:
         return df
 
 
+def frame_from_blocks(columns, floats: np.ndarray, float_at: np.ndarray, bools: np.ndarray,
+                      bool_at: np.ndarray):
+    """A log DataFrame made from two column blocks, without copying them.
+
+    Parameters
+    ----------
+    columns : pandas.Index or list of str
+        The log's columns, in order.
+    floats : (F, N) float array, C-contiguous
+        The float columns, one row each, at positions ``float_at`` (F,) of ``columns``.
+    bools : (B, N) bool array, C-contiguous
+        The boolean columns, at positions ``bool_at`` (B,); together the positions are every column once.
+
+    The DataFrame takes the blocks as they are (the same frame as ``pd.DataFrame`` of the columns
+    would be, without its per-column work); with a pandas that lacks
+    ``pandas.api.internals.create_dataframe_from_blocks`` it is built column by column.
+    """
+    import pandas as pd
+
+    cols = columns if isinstance(columns, pd.Index) else pd.Index(columns)
+    n_rows = floats.shape[1] if floats.shape[0] else bools.shape[1]
+    try:
+        from pandas.api.internals import create_dataframe_from_blocks
+    except ImportError:  # pandas < 3
+        data = dict.fromkeys(cols)
+        for j, i in enumerate(float_at):
+            data[cols[i]] = floats[j]
+        for j, i in enumerate(bool_at):
+            data[cols[i]] = bools[j]
+        return pd.DataFrame(data, columns=cols)
+    blocks = [(a, np.asarray(at, dtype=np.intp))
+              for a, at in ((floats, float_at), (bools, bool_at)) if len(at)]
+    return create_dataframe_from_blocks(blocks, index=pd.RangeIndex(n_rows), columns=cols)
+
+
 def _is_bool(col: str) -> bool:
     return _UNITS.get(col) == "bool"
 
