@@ -563,51 +563,22 @@ def _prepare(vehicle, trajectory, disturbances=(), config=None, *, estimator_veh
              noise_covariance=None, wind=None, aero=None, aero_model=None, progress=None):
     """The arrays of one run, sampled exactly as :func:`aerowrench.sim.harness.simulate` samples them;
     or the reason (str) it takes the Python path."""
-    from ..errors import ParameterError
     from ..observer import Observer
-    from ..plant.disturbances import DisturbanceSet
-    from ..plant.dynamics import MAX_ITER_OBSERVE, MAX_ITER_STEP, RigidBodyPlant, hover_state
+    from ..plant.dynamics import MAX_ITER_OBSERVE, MAX_ITER_STEP
     from ..sensors import SensorModel
-    from .harness import SimConfig
+    from .harness import SimConfig, sample_run
 
     cfg = config or SimConfig()
     reason = compiled_reason(cfg, plant)
     if reason is not None:
         return reason
     model = estimator_vehicle or vehicle
-    dist = disturbances if isinstance(disturbances, DisturbanceSet) else DisturbanceSet(disturbances)
-    if plant is None:
-        if aero is None and wind is not None:
-            from ..aero.params import aero_preset
-
-            aero = aero_preset(vehicle.name)
-        plant = RigidBodyPlant(vehicle, cfg.dt_physics, aero=aero)
-    elif aero is not None:
-        raise ParameterError("aero", "give the aerodynamics to the plant itself when passing plant=")
+    r = sample_run(vehicle, trajectory, disturbances, cfg, plant, aero, wind)
+    plant, dist, K, S, t_ctrl = r.plant, r.dist, r.K, r.S, r.t_ctrl
+    ref_p, ref_v, ref_a, ref_yaw = r.ref
+    F_W, F_B, M_B, M_c, W, x0, om0 = r.F_W, r.F_B, r.M_B, r.M_c, r.W, r.x0, r.om0
     pv, pa = plant.params, plant.aero
-    n = vehicle.n_rotors
-    dtc, S = cfg.dt_control, cfg.substeps
-    K = int(round(cfg.duration / dtc))
-    t_ctrl = np.arange(K) * dtc
-    t_phys = np.arange(K * S) * cfg.dt_physics
-    ref_p, ref_v, ref_a, ref_yaw = trajectory.sample(t_ctrl)
-    F_W, F_B, M_B, M_c = dist.sample(t_phys)
-    D = F_W.shape[1]
-    F_W = F_W.reshape(K, S, D, 3)
-    F_B = F_B.reshape(K, S, D, 3)
-    M_B = M_B.reshape(K, S, 3)
-    M_c = M_c.reshape(K, S, 3)
-    if wind is not None:
-        if pa is None:
-            raise ParameterError("wind", "the plant has no aerodynamics (RigidBodyPlant(..., aero=...))")
-        W = np.asarray(wind.velocity_W(t_phys), dtype=float)
-        if W.shape != (K * S, 3) or not np.all(np.isfinite(W)):
-            raise ParameterError("wind", f"velocity_W(t) must give finite (len(t), 3) values, got {W.shape}")
-        W = W.reshape(K, S, 3)
-    else:
-        W = np.zeros((K, S, 3))
-    p0 = ref_p[0] if cfg.initial_position is None else np.asarray(cfg.initial_position, float)
-    x0, om0 = hover_state(vehicle, p0, float(ref_yaw[0]))
+    n, dtc, D = vehicle.n_rotors, cfg.dt_control, F_W.shape[2]
     sensors = SensorModel(cfg.sensors, n, seed=cfg.seed)
     ocfg = cfg.observer
     # the detectors' noise calibration is a deterministic function of these: done once per process

@@ -194,43 +194,13 @@ def simulate(
         return res
     cfg = config or SimConfig()
     model = estimator_vehicle or vehicle
-    dist = disturbances if isinstance(disturbances, DisturbanceSet) else DisturbanceSet(disturbances)
-    if plant is None:
-        if aero is None and wind is not None:
-            from ..aero.params import aero_preset
-
-            aero = aero_preset(vehicle.name)
-        plant = RigidBodyPlant(vehicle, cfg.dt_physics, aero=aero)
-    elif aero is not None:
-        raise ParameterError("aero", "give the aerodynamics to the plant itself when passing plant=")
-    n = vehicle.n_rotors
-    dtc, S = cfg.dt_control, cfg.substeps
-    K = int(round(cfg.duration / dtc))
-    t_ctrl = np.arange(K) * dtc
-    t_phys = np.arange(K * S) * cfg.dt_physics
-
-    ref_p, ref_v, ref_a, ref_yaw = trajectory.sample(t_ctrl)
-    F_W, F_B, M_B, M_c = dist.sample(t_phys)
-    D = F_W.shape[1]
-    F_W = F_W.reshape(K, S, D, 3)
-    F_B = F_B.reshape(K, S, D, 3)
-    M_B = M_B.reshape(K, S, 3)
-    M_c = M_c.reshape(K, S, 3)
-    P_B = dist.P_B
-    if wind is not None:
-        if getattr(plant, "aero", True) is None:
-            raise ParameterError("wind", "the plant has no aerodynamics (RigidBodyPlant(..., aero=...))")
-        W = np.asarray(wind.velocity_W(t_phys), dtype=float)
-        if W.shape != (K * S, 3) or not np.all(np.isfinite(W)):
-            raise ParameterError("wind", f"velocity_W(t) must give finite (len(t), 3) values, got {W.shape}")
-        W = W.reshape(K, S, 3)
-    else:
-        W = np.zeros((K, S, 3))
+    r = sample_run(vehicle, trajectory, disturbances, cfg, plant, aero, wind)
+    plant, dist, K, S, t_ctrl, t_phys = r.plant, r.dist, r.K, r.S, r.t_ctrl, r.t_phys
+    ref_p, ref_v, ref_a, ref_yaw = r.ref
+    F_W, F_B, M_B, M_c, W, x0, om0 = r.F_W, r.F_B, r.M_B, r.M_c, r.W, r.x0, r.om0
+    n, dtc, P_B = vehicle.n_rotors, cfg.dt_control, dist.P_B
     wind_now = (lambda k: {}) if wind is None else (lambda k: {"wind_W": W[k, 0]})
     wind_step = (lambda k: {}) if wind is None else (lambda k: {"wind_W": W[k]})
-
-    p0 = ref_p[0] if cfg.initial_position is None else np.asarray(cfg.initial_position, float)
-    x0, om0 = hover_state(vehicle, p0, float(ref_yaw[0]))
     plant.reset(x0, om0)
 
     sensors = SensorModel(cfg.sensors, n, seed=cfg.seed)
@@ -321,6 +291,67 @@ def simulate(
         metrics.update(localisation_metrics(log))
         info["hull_B"] = observer.hull.to_dict()
     return SimResult(log, metrics, physics, info)
+
+
+@dataclass(frozen=True)
+class RunSamples:
+    """What one run flies, sampled up front: the plant, the clock, the reference, the disturbances,
+    the wind and the initial state (shapes: ``K`` control steps of ``S`` physics steps, ``D``
+    disturbance points)."""
+
+    plant: object
+    dist: DisturbanceSet
+    K: int
+    S: int
+    t_ctrl: np.ndarray  # (K,) s
+    t_phys: np.ndarray  # (K*S,) s
+    ref: tuple  # (p (K, 3) m, v (K, 3) m/s, a (K, 3) m/s², yaw (K,) rad), world NED
+    F_W: np.ndarray  # (K, S, D, 3) N, world
+    F_B: np.ndarray  # (K, S, D, 3) N, body
+    M_B: np.ndarray  # (K, S, 3) N·m, body
+    M_c: np.ndarray  # (K, S, 3) N·m, the contact part of M_B
+    W: np.ndarray  # (K, S, 3) m/s, wind, world NED (zeros without wind)
+    x0: np.ndarray  # (13,) initial state
+    om0: np.ndarray  # (n,) rad/s, initial rotor speeds
+
+
+def sample_run(vehicle: VehicleParams, trajectory, disturbances, cfg: SimConfig, plant=None, aero=None,
+               wind=None) -> RunSamples:
+    """The inputs of one run, sampled as both the Python loop (:func:`simulate`) and the compiled one
+    (:mod:`aerowrench.sim.compiled`) fly them (one implementation: the same run, the same numbers).
+
+    ``plant`` None builds the built-in plant (with ``aero``, or the vehicle preset's aerodynamics when
+    there is ``wind``); ``wind`` is sampled at every physics step (zero-order hold).
+    """
+    dist = disturbances if isinstance(disturbances, DisturbanceSet) else DisturbanceSet(disturbances)
+    if plant is None:
+        if aero is None and wind is not None:
+            from ..aero.params import aero_preset
+
+            aero = aero_preset(vehicle.name)
+        plant = RigidBodyPlant(vehicle, cfg.dt_physics, aero=aero)
+    elif aero is not None:
+        raise ParameterError("aero", "give the aerodynamics to the plant itself when passing plant=")
+    dtc, S = cfg.dt_control, cfg.substeps
+    K = int(round(cfg.duration / dtc))
+    t_ctrl = np.arange(K) * dtc
+    t_phys = np.arange(K * S) * cfg.dt_physics
+    ref = trajectory.sample(t_ctrl)
+    F_W, F_B, M_B, M_c = dist.sample(t_phys)
+    D = F_W.shape[1]
+    if wind is not None:
+        if getattr(plant, "aero", True) is None:
+            raise ParameterError("wind", "the plant has no aerodynamics (RigidBodyPlant(..., aero=...))")
+        W = np.asarray(wind.velocity_W(t_phys), dtype=float)
+        if W.shape != (K * S, 3) or not np.all(np.isfinite(W)):
+            raise ParameterError("wind", f"velocity_W(t) must give finite (len(t), 3) values, got {W.shape}")
+        W = W.reshape(K, S, 3)
+    else:
+        W = np.zeros((K, S, 3))
+    p0 = ref[0][0] if cfg.initial_position is None else np.asarray(cfg.initial_position, float)
+    x0, om0 = hover_state(vehicle, p0, float(ref[3][0]))
+    return RunSamples(plant, dist, K, S, t_ctrl, t_phys, tuple(ref), F_W.reshape(K, S, D, 3),
+                      F_B.reshape(K, S, D, 3), M_B.reshape(K, S, 3), M_c.reshape(K, S, 3), W, x0, om0)
 
 
 def _noise_spec(s: SensorParams) -> dict:
