@@ -165,7 +165,9 @@ def main(argv=None) -> dict:
     bundle = read_vehicle_bundle(vfile)
     p = rp.rotorpy_params(VEHICLE)
     ident = {"k_f": bundle.vehicle.k_f, "k_f_rotorpy": p["k_eta"],
-             "aero": {k: bundle.aero.get(k) for k in ("d_xy", "cd_area")} if bundle.aero else None,
+             "aero": ({k: bundle.aero.get(k)
+                       for k in ("d_xy", "cd_area", "d_z", "k_inflow", "residual_force_N")}
+                      if bundle.aero else None),
              "rotorpy": {"k_d": p["k_d"], "k_z": p["k_z"], "k_h": p["k_h"],
                          "c_D": [p["c_Dx"], p["c_Dy"], p["c_Dz"]]},
              "warnings": list(getattr(res, "warnings", []))}
@@ -194,7 +196,9 @@ def main(argv=None) -> dict:
     print(f"RotorPy {VEHICLE}: identified on {calm.name} (hover 10 s, circles at 3 and 6 m/s 25 s each, "
           "calm air)")
     print(f"  k_f {ident['k_f']:.4g} N/(rad/s)² (RotorPy k_eta {p['k_eta']:.4g}); aero {ident['aero']} "
-          f"(RotorPy k_d {p['k_d']:.3g}, c_D {p['c_Dx']:.3g}/{p['c_Dz']:.3g}, k_h {p['k_h']:.3g} unmodelled)")
+          f"(RotorPy k_d {p['k_d']:.3g}, c_D {p['c_Dx']:.3g}/{p['c_Dz']:.3g}; its axial drag "
+          f"k_z {p['k_z']:.3g} and translational lift k_h {p['k_h']:.3g}, which the model has in other "
+          "forms, are carried by d_z and k_inflow)")
     print("held-out flights (force-based wind estimation with the identified model; fused contact flag):")
     print("  wind (m/s) | wind speed RMSE (m/s) | bias (m/s) | horizontal speed RMSE (m/s) "
           "| false contact (s) | flag up before pushes | pushes: % weight -> detected within 0.3 s")
