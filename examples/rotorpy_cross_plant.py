@@ -7,8 +7,9 @@ dynamics, aerodynamics (rotor drag, parasitic drag, translational lift), control
 (converted to NED/FRD there), and then:
 
 1. **identify** on calm flights (a hover, circles at 3 and 6 m/s; airspeed = ground velocity): the
-   thrust coefficient with the known mass, rotor and body drag (:func:`aerowrench.io.identify.identify`,
-   the library behind ``aerowrench identify``), written as one vehicle file with its ``[aero]``;
+   thrust coefficient with the known mass, rotor and body drag, and the vertical terms (axial rotor
+   drag, translational lift) (:func:`aerowrench.io.identify.identify`, the library behind
+   ``aerowrench identify``), written as one vehicle file with its ``[aero]``;
 2. **estimate** on held-out flights in 0-8 m/s of steady wind with pushes of 10-50 % of the weight
    (horizontal, 1.5 s each), with the identified vehicle and aerodynamic model (force-based wind
    estimation: RotorPy models no motor power);
