@@ -1149,6 +1149,12 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         hi = 0.0
         lo = 0.0
         om2 = 0.0
+        # the rotors' collective thrust and torques (allocation A on ϖ²), for the estimator and the
+        # detectors (zero without a held sample)
+        tm0 = 0.0
+        tm1 = 0.0
+        tm2 = 0.0
+        tm3 = 0.0
         if held:
             hi = abs(h_om[0])
             lo = hi
@@ -1159,6 +1165,11 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     hi = a
                 if a < lo:
                     lo = a
+                w2 = h_om[i] * h_om[i]
+                tm0 += w2 * A[0, i]
+                tm1 += w2 * A[1, i]
+                tm2 += w2 * A[2, i]
+                tm3 += w2 * A[3, i]
         # a rotor at its lowest speed is an allocation at its limit only in flight
         saturated = hi >= fp[25] or (lo <= fp[26] and om2 >= fp[47])
         model_valid = hi <= fp[27]
@@ -1227,16 +1238,6 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 span = dt
             started = S[18] > 0.5
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotmat9(h_q[0], h_q[1], h_q[2], h_q[3])
-            tm0 = 0.0
-            tm1 = 0.0
-            tm2 = 0.0
-            tm3 = 0.0
-            for i in range(n):
-                w2 = h_om[i] * h_om[i]
-                tm0 += w2 * A[0, i]
-                tm1 += w2 * A[1, i]
-                tm2 += w2 * A[2, i]
-                tm3 += w2 * A[3, i]
             fBz = -tm0
             wx, wy, wz = h_gyr[0], h_gyr[1], h_gyr[2]
             Jw0 = wx * J[0, 0] + wy * J[0, 1] + wz * J[0, 2]
@@ -1365,17 +1366,6 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                         WP[i, i] = fp[51] * fp[51]
         armed = ((not has_aero or t - t0 >= fp[24]) and usable and not coasting and t >= S[34]
                  and t >= S[43])
-        if held:
-            tm1 = 0.0
-            tm2 = 0.0
-            tm3 = 0.0
-            for i in range(n):
-                w2 = h_om[i] * h_om[i]
-                tm1 += w2 * A[1, i]
-                tm2 += w2 * A[2, i]
-                tm3 += w2 * A[3, i]
-        else:
-            tm1 = tm2 = tm3 = 0.0
         for i in range(3):
             e[i] = S[i]
             e[3 + i] = S[3 + i]

@@ -166,6 +166,20 @@ def controller_kernel(p_d, v_d, a_d, yaw_d, p_W, v_W, q_WB, w_B, f_hat_W, m_hat_
     return thrust
 
 
+@nb.njit(cache=True, inline="always")
+def _sample_hold(x, held, t, t_held, rate):
+    """Telemetry at ``rate`` (Hz): a fresh sample ``x`` is kept when a period has passed since the
+    held one (time ``t_held``, NaN: none yet), else ``x`` is replaced by the held values; returns the
+    held sample's time (:meth:`aerowrench.sensors.SensorModel.measure`'s hold)."""
+    if t_held != t_held or t - t_held >= 1.0 / rate - 1e-9:
+        for i in range(x.shape[0]):
+            held[i] = x[i]
+        return t
+    for i in range(x.shape[0]):
+        x[i] = held[i]
+    return t_held
+
+
 @nb.njit(cache=True)
 def _point_wrench(q, Fw, Fb, Pb, Mb, mask, use_mask, f_out, m_out):
     """:func:`aerowrench.plant.dynamics.external_wrench` of one sample (``mask``: the forces counted)."""
@@ -353,21 +367,9 @@ def _one(b, K, S, X, OMG, VI, VP, VJ, VJI, VR, VS, VA, VD, FW, FB, PB, MB, MC, I
                     mPW[0, i] = P + sd * PNZ[b, k, i]
         # telemetry sample-and-hold
         if sp[14] > 0:
-            if held_om_t != held_om_t or t - held_om_t >= 1.0 / sp[14] - 1e-9:
-                held_om_t = t
-                for i in range(n):
-                    held_om[i] = mOM[0, i]
-            else:
-                for i in range(n):
-                    mOM[0, i] = held_om[i]
+            held_om_t = _sample_hold(mOM[0], held_om, t, held_om_t, sp[14])
         if has_pw and sp[15] > 0:
-            if held_pw_t != held_pw_t or t - held_pw_t >= 1.0 / sp[15] - 1e-9:
-                held_pw_t = t
-                for i in range(n):
-                    held_pw[i] = mPW[0, i]
-            else:
-                for i in range(n):
-                    mPW[0, i] = held_pw[i]
+            held_pw_t = _sample_hold(mPW[0], held_pw, t, held_pw_t, sp[15])
         # injected faults (aerowrench.sensors.apply_faults): each reads the sample as measured
         if nF > 0:
             for i in range(3):
