@@ -1033,11 +1033,10 @@ def _fit_inflow(log: MeasurementLog, acc, vehicle: VehicleParams, drag: dict, m_
         warnings.append("axial drag and translational lift: the flight needs both hover and forward flight; "
                         "not identified")
         return None
-    d_xy = max(0.5 * (drag["d_x"] + drag["d_y"]), 0.0)
+    d_xy, cd_area = _drag_terms(drag, rho)
     model = EstimatorAeroModel(
         vehicle=vehicle.name, rho=rho, k_f=vehicle.k_f, rotor_area=vehicle.rotor_area,
-        rotor_positions=vehicle.r_B, d_xy=d_xy, d_z=0.0, cd_area=2.0 * max(drag["k_body"], 0.0) / rho,
-        k_inflow=0.0, eta=1.0, p_idle=0.0)
+        rotor_positions=vehicle.r_B, d_xy=d_xy, d_z=0.0, cd_area=cd_area, k_inflow=0.0, eta=1.0, p_idle=0.0)
     om = np.abs(log.omega[idx])
     y = vehicle.mass * acc[idx, 2] + vehicle.k_f * s2[idx]
     # each parameter in units of its natural size, so that the fit works near 1: d_z against the
@@ -1209,6 +1208,12 @@ def _toml_table(d: dict, prefix: str) -> list[str]:
     return lines
 
 
+def _drag_terms(drag: dict, rho: float) -> tuple[float, float]:
+    """The estimator model's ``(d_xy, cd_area)`` from the fit's ``d_x``, ``d_y`` and ``k_body``: the mean
+    rotor drag of the two axes, ``C_D·A = 2·k_body/rho`` (each clipped at 0)."""
+    return max(0.5 * (drag["d_x"] + drag["d_y"]), 0.0), 2.0 * max(drag["k_body"], 0.0) / rho
+
+
 def aero_table(result: IdentificationResult, rho: float = 1.225) -> dict | None:
     """The ``[aero]`` table of an identification: rotor and body drag as the estimator's model reads them.
 
@@ -1220,12 +1225,11 @@ def aero_table(result: IdentificationResult, rho: float = 1.225) -> dict | None:
     d = result.drag
     if d is None:
         return None
-    d_xy = max(0.5 * (d["d_x"] + d["d_y"]), 0.0)
-    k_body = max(d["k_body"], 0.0)
+    d_xy, cd_area = _drag_terms(d, rho)
     return {"rho": float(rho), "d_xy": float(d_xy),
             "d_xy_ci": 0.5 * float(math.hypot(d["d_x_ci"], d["d_y_ci"])),
             "d_z": float(d.get("d_z", 0.0)), "d_z_ci": float(d.get("d_z_ci", 0.0)),
-            "cd_area": 2.0 * k_body / rho, "cd_area_ci": 2.0 * float(d["k_body_ci"]) / rho,
+            "cd_area": cd_area, "cd_area_ci": 2.0 * float(d["k_body_ci"]) / rho,
             "k_inflow": float(d.get("k_inflow", 0.0)), "k_inflow_ci": float(d.get("k_inflow_ci", 0.0)),
             "eta": 1.0, "p_idle": 0.0, "power_identified": False,
             # the model's steady error along body x, y, z (N, 1-sigma), which the contact test adds
