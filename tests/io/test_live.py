@@ -528,23 +528,23 @@ def _parser():
     return ap
 
 
-def _wait_bound(port: int, timeout: float = 10.0) -> bool:
-    """True once something is bound to 127.0.0.1:port (a bind without SO_REUSEADDR then fails)."""
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return True
-        finally:
-            s.close()
-        time.sleep(0.02)
-    return False
+def _cli_session(ap, sample_path, live_args: list[str], port: int, monkeypatch):
+    """``live`` in a thread (on ``port``), then ``replay`` of the sample log to it; returns live's rc.
 
+    The replay starts once live's connection is open: the wrapped ``connect`` says so. (Probing the
+    port with a bind of our own raced live's bind and could make it fail.)
+    """
+    import aerowrench.io.mavlink as mavlink_mod
 
-def _cli_session(ap, sample_path, live_args: list[str], port: int):
-    """``live`` in a thread (on ``port``), then ``replay`` of the sample log to it; returns live's rc."""
+    opened = threading.Event()
+    real_connect = mavlink_mod.connect
+
+    def connect(*a, **kw):
+        conn = real_connect(*a, **kw)
+        opened.set()
+        return conn
+
+    monkeypatch.setattr(mavlink_mod, "connect", connect)
     args = ap.parse_args(["live", "--mavlink", f"udpin:127.0.0.1:{port}", "--idle-timeout", "1.5",
                           "--duration", "25", "--no-view", *live_args])
     result = {}
@@ -554,11 +554,14 @@ def _cli_session(ap, sample_path, live_args: list[str], port: int):
             result["rc"] = args.func(args)
         except BaseException as e:  # noqa: BLE001 - reported below
             result["error"] = e
+        finally:
+            opened.set()  # a failed start ends the wait too
 
     th = threading.Thread(target=run, daemon=True)
-    t0 = time.monotonic()
     th.start()
-    assert _wait_bound(port)
+    assert opened.wait(timeout=120.0)
+    assert "error" not in result, result.get("error")
+    t0 = time.monotonic()
     rargs = ap.parse_args(["replay", str(sample_path), "--mavlink", f"udpout:127.0.0.1:{port}",
                            "--speed", "0"])
     assert rargs.func(rargs) == 0
@@ -568,11 +571,11 @@ def _cli_session(ap, sample_path, live_args: list[str], port: int):
     return result["rc"]
 
 
-def test_cli_live_and_replay(sample_path, tmp_path, capsys):
+def test_cli_live_and_replay(sample_path, tmp_path, capsys, monkeypatch):
     """No --vehicle: the vehicle from the replayed PX4 parameters (mass-normalised)."""
     ap = _parser()
     rec = tmp_path / "cli.parquet"
-    assert _cli_session(ap, sample_path, ["--record", str(rec)], _free_udp_port()) == 0
+    assert _cli_session(ap, sample_path, ["--record", str(rec)], _free_udp_port(), monkeypatch) == 0
     out = capsys.readouterr().out
     assert "replayed" in out and "estimated" in out and "px4-10017-mass-normalised" in out
     from aerowrench.io import read_log
@@ -582,7 +585,7 @@ def test_cli_live_and_replay(sample_path, tmp_path, capsys):
     assert (tmp_path / "cli.vehicle.toml").is_file() and (tmp_path / "cli.observer.toml").is_file()
 
 
-def test_cli_live_with_vehicle_and_observer_files(sample_path, tmp_path, live_run):
+def test_cli_live_with_vehicle_and_observer_files(sample_path, tmp_path, live_run, monkeypatch):
     """--vehicle and --observer from a first session: the observer is ready at the first sample, and
     the same stream gives the same estimates."""
     ap = _parser()
@@ -590,7 +593,8 @@ def test_cli_live_with_vehicle_and_observer_files(sample_path, tmp_path, live_ru
     rec = tmp_path / "again.csv"
     files = ["--vehicle", str(first.with_suffix(".vehicle.toml")),
              "--observer", str(first.with_suffix(".observer.toml"))]
-    rc = _cli_session(ap, sample_path, ["--record", str(rec), *files], _free_udp_port())
+    rc = _cli_session(ap, sample_path, ["--record", str(rec), *files], _free_udp_port(),
+                      monkeypatch)
     assert rc == 0
     a, b = pd.read_csv(first), pd.read_csv(rec)
     _assert_same_estimates(a, b, atol=0.0)
