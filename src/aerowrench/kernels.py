@@ -202,30 +202,41 @@ def _plant_inflow_residual(v, V_c, V_xy, c0, a, inv_2rhoA):
     return v * S, dg
 
 
+#: the physics steps' Newton solves stop once a step is below this fraction of the hover induced
+#: velocity ``v_h0``: Newton converges quadratically (the error after a step is about ``δ²/(2 v_h0)``),
+#: so the solution is within about 1e-10 relative, far below the integrator's own error, and a
+#: warm-started solve mostly needs one evaluation instead of two or three. The truth
+#: (:func:`plant_aero_truth_batch`) solves to the residual tolerance.
+STAGE_NEWTON_STOP = 1e-5
+
+
 @nb.njit(cache=True, inline="always")
-def plant_rotor_inflow(om, V_c, V_xy, v0, k_f, k_inflow, inv_2rhoA, max_iter):
+def plant_rotor_inflow(om, V_c, V_xy, v0, k_f, k_inflow, inv_2rhoA, max_iter, sqk=-1.0, step_stop=0.0):
     """The plant's thrust (N) and induced velocity (m/s) of one rotor at speed ``om`` (rad/s).
 
     ``v0`` is the starting induced velocity (a previous solution; <= 0: the hover value).
     Newton's method on ``g(v)`` (:func:`_plant_inflow_residual`), safeguarded by bisection in a
-    bracket, stopping when ``|g| <= 1e-13 v_h0²`` (about 1e-13 relative in ``v``) or after
-    ``max_iter`` steps. The bracket keeps the flow through the disc downward, ``V_c + v >= 0``
-    (there ``g`` is increasing and convex, so the root is unique and Newton converges from any
-    start): the normal working state, continued smoothly into the vortex-ring state. Only where
-    that has no root (fast descent with edgewise speed) the bracket is ``[0, -V_c]``.
+    bracket, stopping when ``|g| <= 1e-13 v_h0²`` (about 1e-13 relative in ``v``), when a Newton
+    step is below ``step_stop · v_h0`` (0: never), or after ``max_iter`` steps. The bracket keeps
+    the flow through the disc downward, ``V_c + v >= 0`` (there ``g`` is increasing and convex, so
+    the root is unique and Newton converges from any start): the normal working state, continued
+    smoothly into the vortex-ring state. Only where that has no root (fast descent with edgewise
+    speed) the bracket is ``[0, -V_c]``. ``sqk`` is ``sqrt(k_f/(2ρA))`` if known (< 0: computed).
     """
     w = abs(om)
     T0 = k_f * w * w
     vh2 = T0 * inv_2rhoA  # v_h0²
+    vh = w * sqk if sqk >= 0.0 else math.sqrt(vh2)
     a = k_inflow * w
-    c0 = T0 + a * math.sqrt(vh2) - a * V_c  # T(v) = c0 - a v
+    c0 = T0 + a * vh - a * V_c  # T(v) = c0 - a v
     tol = 1e-13 * vh2 + 1e-300
+    stop = step_stop * vh
     lo = -V_c if V_c < 0.0 else 0.0
-    hi = math.sqrt(max(c0, 0.0) * inv_2rhoA) + lo  # g(hi) >= 0
+    hi = math.inf  # g(hi) >= 0; its first finite value only when a step leaves the bracket
     if lo > 0.0 and _plant_inflow_residual(lo, V_c, V_xy, c0, a, inv_2rhoA)[0] > 0.0:
         hi = lo
         lo = 0.0
-    v = v0 if v0 > 0.0 else math.sqrt(vh2)
+    v = v0 if v0 > 0.0 else vh
     if v < lo:
         v = lo
     elif v > hi:
@@ -240,8 +251,12 @@ def plant_rotor_inflow(om, V_c, V_xy, v0, k_f, k_inflow, inv_2rhoA, max_iter):
             hi = v
         vn = v - g / dg if dg > 0.0 else -1.0
         if not (lo < vn < hi):
+            if hi == math.inf:
+                hi = math.sqrt(max(c0, 0.0) * inv_2rhoA) + (-V_c if V_c < 0.0 else 0.0)
+                if hi <= lo:
+                    hi = lo + vh + 1.0
             vn = 0.5 * (lo + hi)
-        if hi - lo <= 1e-15 * (1.0 + hi):
+        if (hi < math.inf and hi - lo <= 1e-15 * (1.0 + hi)) or abs(vn - v) <= stop:
             v = vn
             break
         v = vn
@@ -253,10 +268,11 @@ def plant_rotor_inflow(om, V_c, V_xy, v0, k_f, k_inflow, inv_2rhoA, max_iter):
 
 @nb.njit(cache=True, inline="always")
 def plant_aero_wrench(x, om, wind, rpos, spin, k_f, drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque,
-                      vi, max_iter, T_out, Vc_out, out):
+                      vi, max_iter, T_out, Vc_out, out, step_stop=0.0):
     """The plant's aerodynamic wrench at state ``x`` (13,), rotor speeds ``om`` (n,), wind ``wind`` (3,).
 
-    ``vi`` (n,) holds the starting induced velocities and is overwritten with the solution;
+    ``vi`` (n,) holds the starting induced velocities and is overwritten with the solution
+    (``step_stop``: :func:`plant_rotor_inflow`'s);
     ``T_out``/``Vc_out`` (n,) receive each rotor's thrust and axial speed; ``out`` (6,)
     receives ``(f_aero_W, m_aero_B)``.
     """
@@ -284,7 +300,7 @@ def plant_aero_wrench(x, om, wind, rpos, spin, k_f, drag, cd_area, rho, inv_2rho
         w = abs(om[i])
         V_c = -hz
         V_xy = math.sqrt(hx * hx + hy * hy)
-        T, v = plant_rotor_inflow(w, V_c, V_xy, vi[i], k_f, k_inflow, inv_2rhoA, max_iter)
+        T, v = plant_rotor_inflow(w, V_c, V_xy, vi[i], k_f, k_inflow, inv_2rhoA, max_iter, sqk, step_stop)
         vi[i] = v
         T_out[i] = T
         Vc_out[i] = V_c
@@ -331,12 +347,8 @@ def plant_aero_truth_batch(X, OM, W, rpos, spin, k_f, drag, cd_area, rho, inv_2r
 
 
 @nb.njit(cache=True, inline="always")
-def _plant_deriv_aero(x, om, mass, g, J, Jinv, kf, km, rpos, spin, Fw, Fb, Pb, Mb, wind, drag, cd_area, rho,
-                      inv_2rhoA, k_inflow, inflow_torque, vi, max_iter, Tn, Vn, fa, out):
-    """:func:`rigid_body_deriv` plus the aerodynamic wrench (:func:`plant_aero_wrench`) in ``wind`` (3,)."""
-    rigid_body_deriv(x, om, mass, g, J, Jinv, kf, km, rpos, spin, Fw, Fb, Pb, Mb, out)
-    plant_aero_wrench(x, om, wind, rpos, spin, kf, drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque,
-                      vi, max_iter, Tn, Vn, fa)
+def _add_wrench(out, fa, mass, Jinv):
+    """Add the wrench ``fa`` = (f_W (3,), m_B (3,)) to the state derivative ``out`` (13,)."""
     out[3] += fa[0] / mass
     out[4] += fa[1] / mass
     out[5] += fa[2] / mass
@@ -353,14 +365,21 @@ def rk4_integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, 
     ``x`` (N, 13), ``om`` (N, n) rotor speeds (the motor lag in closed form, :func:`motor_lag`,
     at the start, middle and end of each step), ``cmd`` (N, n) held; forces ``Fw``, ``Fb``
     (N, S, D, 3) at ``Pb`` (D, 3), torques ``Mb`` (N, S, 3), held over each step. With the wind
-    ``wind`` (N, S, 3), held over each step, the aerodynamics (:func:`plant_aero_wrench`), the
-    induced velocities ``vi`` (N, n) kept between steps (each RK4 stage starts Newton from the
-    previous stage's); ``wind`` None: the rigid body alone (numba compiles that case separately,
-    without the aerodynamic branch; ``vi`` and the coefficients are not read). ``traj_x``
-    (N, S, 13) and ``traj_om`` (N, S, n) receive every step unless they are empty (S = 0 on axis 1).
+    ``wind`` (N, S, 3), held over each step, the aerodynamic wrench (:func:`plant_aero_wrench`) is
+    evaluated once per step, at its midpoint (the state predicted with the previous step's wrench;
+    at a call's first step, with the wrench at its start), and held over the four stages, like the
+    applied forces: second order in the step for the aerodynamics. The induced velocities ``vi``
+    (N, n) are kept between steps (each solve starts Newton from the previous one's solution).
+    ``wind`` None: the rigid body alone (numba prunes the aerodynamic branch; ``vi`` and the
+    coefficients are not read). ``traj_x`` (N, S, 13) and ``traj_om`` (N, S, n) receive every step
+    unless they are empty (S = 0 on axis 1).
 
-    Each stage calls the derivative directly, in one branch per case: one call through a
-    branching wrapper (inlined or not) made the rigid-body case 1.6 to 3 times slower (measured).
+    One midpoint solve per step instead of one at each of the four stages makes the aerodynamic
+    plant about 2.4 times faster (0.40 against 0.94 µs per step, one vehicle). The two differ by
+    at most 1.3 µm in position, 3 µm/s in velocity and 63 µN in aerodynamic force (of 4 N) over 60 s
+    of hover in moderate Dryden turbulence (``dryden_hover``); tumbling open loop for 2 s in a
+    4 ± 3 m/s gust, 23 µm (the stage-wise solve: 0.5 µm), and halving the step divides it by four
+    (``tests/plant/test_aero_plant.py``).
     """
     N = x.shape[0]
     S = Fw.shape[1]
@@ -382,36 +401,36 @@ def rk4_integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, 
             Fws, Fbs, Mbs = Fw[b, s], Fb[b, s], Mb[b, s]
             motor_lag(ob, cmd[b], 0.5 * dt, tau_up, tau_dn, omh)
             motor_lag(ob, cmd[b], dt, tau_up, tau_dn, om1)
-            if wind is None:
-                rigid_body_deriv(xb, ob, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k1)
-            else:
-                _plant_deriv_aero(xb, ob, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs,
-                                  wind[b, s], drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi[b],
-                                  max_iter, Tn, Vn, fa, k1)
+            rigid_body_deriv(xb, ob, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k1)
+            if wind is not None:
+                # the aerodynamic wrench at the step's midpoint, the state predicted with the previous
+                # step's (at the call's first step: the wrench at its start)
+                if s == 0:
+                    plant_aero_wrench(xb, ob, wind[b, s], rpos, spin, kf, drag, cd_area, rho, inv_2rhoA,
+                                      k_inflow, inflow_torque, vi[b], max_iter, Tn, Vn, fa, STAGE_NEWTON_STOP)
+                for i in range(13):
+                    xt[i] = k1[i]
+                _add_wrench(xt, fa, mass, Jinv)
+                for i in range(13):
+                    xt[i] = xb[i] + 0.5 * dt * xt[i]
+                plant_aero_wrench(xt, omh, wind[b, s], rpos, spin, kf, drag, cd_area, rho, inv_2rhoA,
+                                  k_inflow, inflow_torque, vi[b], max_iter, Tn, Vn, fa, STAGE_NEWTON_STOP)
+                _add_wrench(k1, fa, mass, Jinv)
             for i in range(13):
                 xt[i] = xb[i] + 0.5 * dt * k1[i]
-            if wind is None:
-                rigid_body_deriv(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k2)
-            else:
-                _plant_deriv_aero(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs,
-                                  wind[b, s], drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi[b],
-                                  max_iter, Tn, Vn, fa, k2)
+            rigid_body_deriv(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k2)
+            if wind is not None:
+                _add_wrench(k2, fa, mass, Jinv)
             for i in range(13):
                 xt[i] = xb[i] + 0.5 * dt * k2[i]
-            if wind is None:
-                rigid_body_deriv(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k3)
-            else:
-                _plant_deriv_aero(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs,
-                                  wind[b, s], drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi[b],
-                                  max_iter, Tn, Vn, fa, k3)
+            rigid_body_deriv(xt, omh, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k3)
+            if wind is not None:
+                _add_wrench(k3, fa, mass, Jinv)
             for i in range(13):
                 xt[i] = xb[i] + dt * k3[i]
-            if wind is None:
-                rigid_body_deriv(xt, om1, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k4)
-            else:
-                _plant_deriv_aero(xt, om1, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs,
-                                  wind[b, s], drag, cd_area, rho, inv_2rhoA, k_inflow, inflow_torque, vi[b],
-                                  max_iter, Tn, Vn, fa, k4)
+            rigid_body_deriv(xt, om1, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k4)
+            if wind is not None:
+                _add_wrench(k4, fa, mass, Jinv)
             # combine the stages, renormalise the quaternion, take the step's rotor speeds, record
             for i in range(13):
                 xb[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])

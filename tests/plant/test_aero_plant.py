@@ -29,7 +29,7 @@ from aerowrench.aero.rotor import (
 from aerowrench.aero.wind import ConstantWind
 from aerowrench.control.trajectories import Helix, Hover
 from aerowrench.errors import ParameterError
-from aerowrench.plant.dynamics import RigidBodyPlant, aero_truth, hover_state
+from aerowrench.plant.dynamics import RigidBodyPlant, aero_truth, hover_state, integrate
 from aerowrench.rotations import quat_from_rpy, quat_to_rotmat
 from aerowrench.sensors import PERFECT, REALISTIC, SensorModel
 from aerowrench.sim.harness import SimConfig, simulate
@@ -307,3 +307,34 @@ def test_power_measurement_noise_and_unchanged_other_noise():
 def test_motor_model_in_presets_is_the_colleagues():
     for a in AERO_PRESETS.values():
         assert isinstance(a.motor, MotorPowerModel)
+
+
+def _gusty_open_loop(dt: float, duration: float = 2.0) -> np.ndarray:
+    """The seed vehicle open loop for ``duration`` s (uneven rotor commands: it tilts and spins up)
+    in a gusty wind (4 ± 3 m/s at 1.3 Hz, plus side and vertical gusts), physics step ``dt``."""
+    S = int(round(duration / dt))
+    t = (np.arange(S) + 0.5) * dt
+    W = np.zeros((1, S, 3))
+    W[0, :, 0] = 4.0 + 3.0 * np.sin(2 * math.pi * 1.3 * t)
+    W[0, :, 1] = 2.0 * np.cos(2 * math.pi * 0.7 * t)
+    W[0, :, 2] = 0.5 * np.sin(2 * math.pi * 2.1 * t)
+    x, om = hover_state(SEED, (0.0, 0.0, -1.0))
+    x, om = x[None].copy(), om[None].copy()
+    cmd = om * np.array([1.06, 0.97, 1.03, 0.95])
+    vi = aero_truth(SEED, AERO, x, om, W[:, 0])["v_induced"].copy()  # the inflow solved at the start
+    Z = np.zeros((1, S, 1, 3))
+    integrate(x, om, cmd, dt, SEED, Z, Z, np.zeros((1, 3)), np.zeros((1, S, 3)), aero=AERO, wind_W=W,
+              v_induced=vi)
+    return x[0]
+
+
+def test_aerodynamic_plant_is_second_order_in_the_step():
+    """The aerodynamic wrench is evaluated once per physics step at its midpoint: against a step
+    16 times finer, the 1 ms step is within 23 µm / 17 µm/s after 2 s of tumbling flight in gusts
+    (measured 2.25e-5 m, 1.67e-5 m/s), and halving the step divides the error by about four."""
+    ref = _gusty_open_loop(1e-3 / 16)
+    e1 = np.abs(_gusty_open_loop(1e-3) - ref)
+    e2 = np.abs(_gusty_open_loop(0.5e-3) - ref)
+    assert e1[0:3].max() < 3e-5 and e1[3:6].max() < 2.5e-5
+    assert 3.5 < e1[0:3].max() / e2[0:3].max() < 4.6
+    assert 3.5 < e1[3:6].max() / e2[3:6].max() < 4.6

@@ -28,7 +28,9 @@ Aerodynamics (SPEC §5; optional, :class:`aerowrench.aero.params.AeroParams`)
 ------------------------------------------------------------------------------
 With a wind sample ``w_W`` per physics step (held over it), airspeed
 ``v_r_W = v_W - w_W``; rotors mounted flat (``R_BP = I``). Per rotor ``i`` at hub
-``r_i`` spinning at ``ϖ_i``, evaluated at every RK4 stage:
+``r_i`` spinning at ``ϖ_i``, evaluated once per physics step, at its midpoint (the state
+predicted with the previous step's aerodynamic wrench), and held over the four RK4 stages like
+the applied forces (second order in the step; :func:`aerowrench.kernels.rk4_integrate`):
 
 - hub airspeed ``v_hub_i = R_WBᵀ v_r_W + w_B × r_i`` (body), axial speed
   ``V_c = -v_hub_z`` (positive in climb), in-plane speed ``V_xy = ‖v_hub_xy‖``;
@@ -37,8 +39,9 @@ With a wind sample ``w_W`` per physics step (held over it), airspeed
   ``T = max(0, k_f ϖ² - k_inflow ϖ (V_c + v_i - v_h0))``,
   ``v_i·sqrt(V_xy² + (V_c + v_i)²) = T/(2ρA)``, ``v_h0 = ϖ sqrt(k_f/(2ρA))``.
   Eliminating ``T`` leaves one equation in ``v_i``, solved by Newton's method
-  warm-started from the previous stage's solution (the plant keeps it between steps),
-  at most :data:`MAX_ITER_STEP` steps, stopping at a residual of 1e-13 relative, safeguarded
+  warm-started from the previous step's solution (the plant keeps it between steps),
+  at most :data:`MAX_ITER_STEP` steps, stopping at a residual of 1e-13 relative or a Newton
+  step below 1e-5 ``v_h0`` (then within about 1e-10, quadratic convergence), safeguarded
   by bisection in a bracket that keeps ``V_c + v_i >= 0`` (unique root there). This is the
   normal working state, continued smoothly into the vortex-ring state; it is not the numpy
   solver's branch logic for steep descent (``V_c < -1.7 v_h``: windmill brake), which the
@@ -133,7 +136,7 @@ def state_derivative(t, x, u, params: VehicleParams, f_ext_W=None, m_ext_B=None)
     return np.concatenate([v, acc, dq, dw], axis=-1)
 
 
-#: Newton steps allowed per RK4 stage (warm-started; one or two are used in steady flight).
+#: Newton steps allowed per physics step (warm-started; one or two are used in steady flight).
 MAX_ITER_STEP = 6
 #: ... and when reporting the truth (the same warm start, to full precision; bisection steps
 #: included, 60 halvings reach 1e-18 of the bracket).
