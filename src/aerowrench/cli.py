@@ -136,7 +136,8 @@ def _run_many(paths, out_root, args, title, seed_gains=False):
                              estimator=args.estimator, seed=args.seed, fmt=args.format,
                              figures=not args.no_figures, log_physics=args.physics_log,
                              progress=lambda f, task=task: prog.update(task, completed=f),
-                             plant=getattr(args, "plant", None), **extra)
+                             plant=getattr(args, "plant", None),
+                             compiled=not getattr(args, "python_loop", False), **extra)
             outs.append(o)
     _print_summary(outs, title)
     return outs
@@ -463,6 +464,9 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--strict", action="store_true", help="exit 3 if a scenario check fails")
         p.add_argument("--physics-log", action="store_true",
                        help="also write the truth at every physics step (truth_physics.<format>)")
+        p.add_argument("--python-loop", dest="python_loop", action="store_true",
+                       help="fly the readable Python loop instead of the compiled one (the same log "
+                            "and metrics to 1e-9, about 20-40 times slower)")
 
     p = sub.add_parser("list", help="list scenarios, vehicle presets and estimators")
     p.set_defaults(func=cmd_list)

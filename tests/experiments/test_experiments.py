@@ -88,3 +88,18 @@ def test_reproduction_doc_rows_are_these_runs(runs):
     for row in _headline_rows([runs[n] for n in sorted(PAPER)], {}):
         assert row in doc, row[:80]
     assert EXPLANATIONS in doc
+
+
+def test_runs_fly_the_compiled_loop_unless_asked_and_agree():
+    """``run_scenario`` (and ``aerowrench run``) flies the compiled loop where it covers the run; the
+    Python loop (``compiled=False``, ``--python-loop``) gives the same log to 1e-9."""
+    import numpy as np
+
+    fast = run_scenario("calm_push", None, figures=False, duration=4.0)
+    ref = run_scenario("calm_push", None, figures=False, duration=4.0, compiled=False)
+    assert fast.result.info.get("compiled") is True and not ref.result.info.get("compiled")
+    a, b = fast.result.log, ref.result.log
+    assert list(a.columns) == list(b.columns)
+    num = [c for c in a.columns if a[c].dtype.kind == "f"]
+    np.testing.assert_allclose(a[num].to_numpy(), b[num].to_numpy(), rtol=0, atol=1e-9)
+    assert fast.checks == ref.checks

@@ -89,11 +89,14 @@ def write_run(sc: Scenario, res: SimResult, checks: dict, out_dir: Path,
 def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | None = None,
                  seed: int | None = None, fmt: str = "parquet", figures: bool = True,
                  progress=None, log_physics: bool = False, plant: str | None = None,
-                 **overrides) -> RunOutput:
+                 compiled: bool = True, **overrides) -> RunOutput:
     """Load, simulate and (if ``out_dir``) write one scenario.
 
     ``plant``: ``"builtin"`` or ``"mujoco"``; default MuJoCo for scenarios with a ``[world]``,
     built-in otherwise. MuJoCo runs of scenarios with world contacts also localise the contact.
+    ``compiled``: fly the compiled closed loop where it covers the run (:mod:`aerowrench.sim.compiled`;
+    the same log and metrics to 1e-9, ``info["compiled_reason"]`` says why not where it does not),
+    otherwise the Python loop.
     """
     sc = path_or_name if isinstance(path_or_name, Scenario) else load_scenario(find_scenario(path_or_name))
     if out_dir is not None:
@@ -101,7 +104,7 @@ def run_scenario(path_or_name, out_dir: Path | None = None, *, estimator: str | 
     sc, run = scenario_run(sc, estimator=estimator, seed=seed, log_physics=log_physics, plant=plant,
                            **overrides)
     cfg = run["config"]
-    res = simulate(**run, progress=progress)
+    res = simulate(**run, progress=progress, compiled=compiled)
     checks = evaluate_checks(sc, res.metrics, detector="contact" if cfg.observer.wind is not None else "chi2")
     files = write_run(sc, res, checks, out_dir, fmt, figures) if out_dir is not None else {}
     return RunOutput(sc, res, checks, out_dir, files)

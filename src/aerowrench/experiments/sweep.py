@@ -55,7 +55,7 @@ def _one(args):
     tol, latch = args[4] if len(args) > 4 else (CONTACT_TOL_S, LATCH_S)
     from .runner import run_scenario
 
-    o = run_scenario(path, None, seed=seed, figures=False, **kw)
+    o = run_scenario(path, None, seed=seed, figures=False, compiled=False, **kw)
     return _summarise(o.scenario, o.result, seed, window, tol, latch)
 
 
