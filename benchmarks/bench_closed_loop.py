@@ -21,7 +21,7 @@ median of ``--repeat`` runs, in CPU and wall time:
   aerowrench's speed against it per simulated second;
 - a batch: ``--batch`` vehicles (different seeds, pushes and masses) in one
   :func:`aerowrench.sim.compiled.simulate_batch` call on every core: vehicle-physics-steps per
-  second, kernel alone and whole call;
+  second, kernel alone and whole call (median of ``--repeat`` calls, and the best);
 - the Python path's parts (each estimator's ``update``, the sensor model, the controller, the
   detectors, the observer step, the plant), one call each (timeit).
 
@@ -88,7 +88,8 @@ def bench(duration: float, repeat: int) -> dict:
     v = SEED
     dt_p, dt_c = 1e-3, 1e-2
     S = int(round(dt_c / dt_p))
-    push = [PointForce((PUSH_FRACTION * v.mass * v.g, 0.0, 0.0), profile=Box(1.0, duration / 2), kind="wind")]
+    push = [PointForce((PUSH_FRACTION * v.mass * v.g, 0.0, 0.0),
+                       profile=Box(min(1.0, duration / 4), duration / 2), kind="wind")]
     cfg = SimConfig(duration=duration, dt_physics=dt_p, dt_control=dt_c,
                     observer=ObserverConfig(estimator="hybrid"), sensors=REALISTIC, seed=0)
 
@@ -288,8 +289,9 @@ def bench_rotorpy(duration: float, repeat: int) -> dict | None:
     return out
 
 
-def bench_batch(n_vehicles: int, duration: float) -> dict:
-    """``n_vehicles`` different vehicles (seed, push, mass) in one simulate_batch call on every core."""
+def bench_batch(n_vehicles: int, duration: float, repeat: int = 1) -> dict:
+    """``n_vehicles`` different vehicles (seed, push, mass) in one simulate_batch call on every core
+    (``repeat`` calls: the median and the best)."""
     from aerowrench.sim import compiled
     from aerowrench.vehicle import SEED
 
@@ -315,11 +317,17 @@ def bench_batch(n_vehicles: int, duration: float) -> dict:
         return r
 
     compiled._run_group = timed_group
+    calls, res = [], None
     try:
-        res, wall, cpu = _timed(lambda: compiled.simulate_batch(runs, threads=None))
+        for _ in range(max(1, repeat)):
+            walls.clear()
+            res = None  # the previous call's results let go before the next call
+            res, wall, cpu = _timed(lambda: compiled.simulate_batch(runs, threads=None))
+            calls.append((wall, cpu, sum(walls)))
     finally:
         compiled._run_group = orig
     steps = sum(r.info["steps"] * r.info["substeps"] for r in res)
+    wall, cpu = statistics.median(c[0] for c in calls), statistics.median(c[1] for c in calls)
     # the kernel alone, on every core with nothing beside it (in the call above it shares the cores
     # with the logs and metrics being made): the same runs, prepared beforehand, 256 at a time
     alone = 0.0
@@ -331,9 +339,11 @@ def bench_batch(n_vehicles: int, duration: float) -> dict:
                                               kw.pop("config"), **kw))
         alone += compiled._run_group(prepared, os.cpu_count() or 1)[2]
     return {"vehicles": n_vehicles, "duration_s": duration, "vehicle_physics_steps": steps,
-            "threads": os.cpu_count(), "wall_s": wall, "cpu_s": cpu, "kernel_wall_s": alone,
-            "kernel_in_call_wall_s": sum(walls), "steps_per_s_kernel": steps / alone,
-            "steps_per_s_wall": steps / wall, "steps_per_s_cpu": steps / cpu}
+            "threads": os.cpu_count(), "calls": len(calls), "wall_s": wall, "cpu_s": cpu,
+            "walls_s": [c[0] for c in calls], "cpus_s": [c[1] for c in calls], "kernel_wall_s": alone,
+            "kernel_in_call_wall_s": statistics.median(c[2] for c in calls),
+            "steps_per_s_kernel": steps / alone, "steps_per_s_wall": steps / wall,
+            "steps_per_s_wall_best": steps / min(c[0] for c in calls), "steps_per_s_cpu": steps / cpu}
 
 
 def print_table(res: dict) -> None:
@@ -378,7 +388,9 @@ def print_table(res: dict) -> None:
         head = f"batch, {batch['vehicles']} vehicles × {batch['duration_s']:g} s, {batch['threads']} threads"
         rows += [
             (f"{head}: vehicle-physics-steps/s, kernel alone", f"{batch['steps_per_s_kernel']:.3g}"),
-            (f"{head}: the same, whole call (wall / CPU)",
+            (f"{head}: the same, whole call (wall / CPU"
+             + (f", median of {batch['calls']} calls; best {batch['steps_per_s_wall_best']:.3g} wall)"
+                if batch["calls"] > 1 else ")"),
              f"{batch['steps_per_s_wall']:.3g} / {batch['steps_per_s_cpu']:.3g}  "
              f"{met(batch['steps_per_s_wall'], AIM_BATCH_STEPS_PER_S)}"),
         ]
@@ -426,7 +438,7 @@ def main(argv=None) -> int:
     res["compiled"] = bench_compiled(a.duration, a.repeat)
     res["rotorpy"] = None if a.no_rotorpy else bench_rotorpy(a.rotorpy_duration, a.repeat)
     res["rotorpy_duration_s"] = a.rotorpy_duration
-    res["batch"] = bench_batch(a.batch, a.batch_duration) if a.batch > 0 else None
+    res["batch"] = bench_batch(a.batch, a.batch_duration, a.repeat) if a.batch > 0 else None
     print_table(res)
     if a.out is not None:
         write_json_atomic(a.out, res)

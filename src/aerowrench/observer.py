@@ -585,6 +585,57 @@ def _load_aero_model(spec: str):
     return EstimatorAeroModel.load(p)
 
 
+#: the estimator gains of an observer configuration (frozen), by the configuration
+_GAINS: dict = {}
+#: the chi-square detectors' fixed figures (threshold, information, variances), by their inputs
+_CHI2: dict = {}
+
+
+def _config_gains(config) -> EstimatorGains:
+    """``config.gains`` (immutable), made once per configuration object."""
+    hit = _GAINS.get(id(config))
+    if hit is not None and hit[0] is config:
+        return hit[1]
+    if len(_GAINS) >= 64:
+        _GAINS.clear()
+    gains = config.gains
+    _GAINS[id(config)] = (config, gains)
+    return gains
+
+
+#: the longest rotor arm (m) of a rotor layout, by the layout (the vehicles' own tuple)
+_ARMS: dict = {}
+
+
+def _arm(vehicle: VehicleParams) -> float:
+    """The longest rotor arm of ``vehicle`` (m), once per rotor layout object."""
+    rp = vehicle.rotor_positions
+    hit = _ARMS.get(id(rp))
+    if hit is not None and hit[0] is rp and isinstance(rp, tuple):
+        return hit[1]
+    arm = float(np.max(np.linalg.norm(vehicle.r_B, axis=1)))
+    if isinstance(rp, tuple):  # immutable: the same layout while it lives
+        if len(_ARMS) >= 64:
+            _ARMS.clear()
+        _ARMS[id(rp)] = (rp, arm)
+    return arm
+
+
+def _chi2_detector(cls, cov: np.ndarray, dt: float, rate: float, min_force: float, min_torque: float):
+    """``cls(cov, dt, rate, min_force, min_torque)`` (a :class:`Chi2Detector`), made once per inputs;
+    its arrays are read-only (shared by the observers made with the same inputs)."""
+    key = (cov.shape, cov.tobytes(), float(dt), float(rate), float(min_force), float(min_torque))
+    det = _CHI2.get(key)
+    if det is None:
+        det = cls(cov, dt, rate, min_force, min_torque)
+        for a in (det.covariance, det.info, det.variances):
+            a.flags.writeable = False
+        if len(_CHI2) >= 64:
+            _CHI2.clear()
+        _CHI2[key] = det
+    return det
+
+
 class Observer:
     """The online chain on a stream of measurements (see the module docstring for the order).
 
@@ -616,7 +667,7 @@ class Observer:
         self.config = config
         self.vehicle = vehicle
         self.dt = float(config.dt or dt or 0.01)
-        self.gains = config.gains
+        self.gains = _config_gains(config)
         sens = config.sensor_params() or sensors
         if noise_covariance is None:
             if sens is None:
@@ -627,13 +678,13 @@ class Observer:
         self.noise_covariance = np.asarray(noise_covariance, dtype=float)
         self.sensors = sens
         W = vehicle.mass * vehicle.g
-        arm = float(np.max(np.linalg.norm(vehicle.r_B, axis=1)))
+        arm = _arm(vehicle)
         self.min_force = (config.min_force if config.min_force_weight is None
                           else config.min_force_weight * W)
         self.min_torque = (config.min_torque if config.min_torque_weight is None
                            else config.min_torque_weight * W * arm)
-        chi2 = Chi2Detector(self.noise_covariance, self.dt, config.false_alarm_rate, self.min_force,
-                            self.min_torque)
+        chi2 = _chi2_detector(Chi2Detector, self.noise_covariance, self.dt, config.false_alarm_rate,
+                              self.min_force, self.min_torque)
         self.chi2_threshold = chi2.threshold
         self.wind_estimator: WindEstimator | None = None
         var0, rel2, gate, pgate, ptest, arm_time = np.zeros(6), 0.0, math.inf, math.inf, False, 0.0

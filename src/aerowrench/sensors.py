@@ -194,16 +194,30 @@ class SensorModel:
         self._blocks = [np.empty((0, 15 + n_rotors)), np.empty((0, n_rotors))]
         self._pos = [0, 0]
 
-    def _rows(self, stream: int, count: int) -> np.ndarray:
-        """The next ``count`` rows of a noise stream (0: white noise, 1: power), refilled in blocks."""
+    def _rows(self, stream: int, count: int, block: int | None = None) -> np.ndarray:
+        """The next ``count`` rows of a noise stream (0: white noise, 1: power), refilled in blocks
+        of ``block`` rows (default :attr:`BLOCK`; 0: only the rows missing)."""
         buf, i = self._blocks[stream], self._pos[stream]
         if i + count > buf.shape[0]:
             rng = self.rng if stream == 0 else self.power_rng
-            fresh = rng.standard_normal((max(count, self.BLOCK), buf.shape[1]))
-            buf, i = np.concatenate([buf[i:], fresh]), 0
+            left = buf.shape[0] - i
+            fresh = rng.standard_normal((max(count - left, self.BLOCK if block is None else block),
+                                         buf.shape[1]))
+            buf, i = (fresh if left == 0 else np.concatenate([buf[i:], fresh])), 0
             self._blocks[stream] = buf
         self._pos[stream] = i + count
         return buf[i:i + count]
+
+    def _take(self, stream: int, count: int) -> np.ndarray:
+        """The next ``count`` rows of a stream as an array of the caller's own."""
+        buf, i = self._blocks[stream], self._pos[stream]
+        rows = self._rows(stream, count, block=0)
+        if i == 0 and buf is not self._blocks[stream] and rows.shape[0] == self._blocks[stream].shape[0]:
+            # drawn afresh, exactly these rows: no one else reads them, so no copy
+            self._blocks[stream] = self._blocks[stream][:0]
+            self._pos[stream] = 0
+            return rows
+        return rows.copy()
 
     def draw(self, n_samples: int) -> tuple[np.ndarray, np.ndarray]:
         """The standard-normal noise of the next ``n_samples`` samples, drawn up front.
@@ -220,7 +234,8 @@ class SensorModel:
         """
         if self.params.is_perfect:
             return np.zeros((n_samples, 15 + self.n_rotors)), np.zeros((n_samples, self.n_rotors))
-        return self._rows(0, n_samples).copy(), self._rows(1, n_samples).copy()
+        # only the rows asked for are drawn (a stream gives the same numbers however it is cut)
+        return self._take(0, n_samples), self._take(1, n_samples)
 
     def _hold(self, key: str, rate: float, t: float, value):
         """Zero-order hold of a telemetry channel sampled at ``rate`` Hz (0: every call)."""

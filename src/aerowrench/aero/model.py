@@ -35,6 +35,8 @@ checks it against a numpy transcription of the equations.
 
 from __future__ import annotations
 
+import copy
+import hashlib
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -51,6 +53,10 @@ MAX_MODEL_BYTES = 20_000_000
 #: Newton steps of the inflow solve (:meth:`EstimatorAeroModel._evaluate`, from the hover value;
 #: converged to ~1e-10 relative in the normal working state within 6).
 INFLOW_NEWTON = 8
+#: models read by :meth:`EstimatorAeroModel.load`, by the file's content (files of at most
+#: ``_CACHE_BYTES``); :meth:`~EstimatorAeroModel.load` hands out copies
+_LOADED: dict = {}
+_CACHE_BYTES = 1_000_000
 
 
 @dataclass(frozen=True, eq=False)
@@ -349,7 +355,21 @@ class EstimatorAeroModel:
         try:
             if not Path(path).is_file():  # missing, a folder, or a FIFO (which would block)
                 raise LogError(f"{path}: no such file (an aerodynamic model is a .npz file)")
-            return cls._load(path)
+            try:
+                data = Path(path).read_bytes() if Path(path).stat().st_size <= _CACHE_BYTES else None
+            except OSError:
+                data = None
+            if data is None:  # large, or unreadable (which _load reports)
+                return cls._load(path)
+            # a file whose bytes were read before: a copy of the model made from them
+            key = (cls, hashlib.sha1(data).hexdigest())
+            hit = _LOADED.get(key)
+            if hit is None:
+                hit = cls._load(path)
+                if len(_LOADED) >= 16:
+                    _LOADED.clear()
+                _LOADED[key] = hit
+            return copy.deepcopy(hit)
         except AerowrenchError:
             raise
         except Exception as e:  # zlib.error, EOFError, RecursionError, ...: a damaged archive

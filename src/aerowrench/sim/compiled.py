@@ -36,6 +36,7 @@ Numba's on-disk cache checks only this file: a kernel here keeps the kernels of
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import os
@@ -68,6 +69,12 @@ _CP = ("mass", "g", "kp", "kp_y", "kp_z", "kv", "kv_y", "kv_z", "kR", "kR_y", "k
 
 def log_layout(n: int) -> dict[str, slice]:
     """Where each quantity sits in a row of the kernel's output ``OUT`` (B, K, width) for ``n`` rotors."""
+    return dict(_layout(n))
+
+
+@functools.lru_cache(maxsize=32)
+def _layout(n: int) -> dict[str, slice]:
+    """:func:`log_layout` made once per rotor count (shared: not to be changed)."""
     parts = [("x", 13), ("omega", n), ("f_ext_W", 3), ("m_ext_B", 3), ("f_contact_W", 3),
              ("m_contact_B", 3), ("f_aero_W", 3), ("m_aero_B", 3), ("power", n), ("aero_power", n),
              ("meas_acc_B", 3), ("meas_gyro_B", 3), ("meas_p_W", 3), ("meas_v_W", 3), ("meas_q_WB", 4),
@@ -568,13 +575,14 @@ def _prepare(vehicle, trajectory, disturbances=(), config=None, *, estimator_veh
     from ..observer import Observer
     from ..plant.dynamics import MAX_ITER_OBSERVE, MAX_ITER_STEP
     from ..sensors import SensorModel
-    from .harness import SimConfig, sample_run
+    from .harness import SimConfig, _share_derived, sample_run
 
     cfg = config or SimConfig()
     reason = compiled_reason(cfg, plant)
     if reason is not None:
         return reason
     model = estimator_vehicle or vehicle
+    _share_derived(model)
     r = sample_run(vehicle, trajectory, disturbances, cfg, plant, aero, wind)
     plant, dist, K, S, t_ctrl = r.plant, r.dist, r.K, r.S, r.t_ctrl
     ref_p, ref_v, ref_a, ref_yaw = r.ref
@@ -638,14 +646,30 @@ def _prepare(vehicle, trajectory, disturbances=(), config=None, *, estimator_veh
         COUNTS=np.zeros(12, np.int64))
     key = (n, K, S, pa is not None, a["HIST"].shape[0], a["LV"].shape[1], a["FP"].shape[0])
     # what the harness flags at each control step's first physics step (a sum of magnitudes > 0)
-    is_contact = dist.is_contact
+    # (sums of magnitudes: > 0 where a term is > 0 and none is NaN, however they are summed; the
+    # inputs zero by construction add nothing and are left out, here and when stacked)
+    frames = [f.frame for f in dist.forces]
+    zero = {name for name, z in (("WIND", wind is None), ("MB", not dist.torques), ("MC", not dist.torques),
+                                 ("FW", "W" not in frames), ("FB", all(fr == "W" for fr in frames))) if z}
+    is_contact = np.asarray(dist.is_contact, bool)
     F0W, F0B = F_W[:, 0], F_B[:, 0]
-    any_dist = (np.abs(F0W).sum((1, 2)) + np.abs(F0B).sum((1, 2)) + np.abs(M_B[:, 0]).sum(1)) > 0
-    contact_on = (np.abs(F0W[:, is_contact]).sum((1, 2)) + np.abs(F0B[:, is_contact]).sum((1, 2))
-                  + np.abs(M_c[:, 0]).sum(1)) > 0
-    any_dist |= np.abs(W[:, 0]).sum(1) > 0
+
+    def magnitude(terms):
+        total = np.zeros(K)
+        for name, x in terms:
+            if name not in zero:
+                total = total + np.abs(x).sum(tuple(range(1, x.ndim)))
+        return total
+
+    forces = magnitude((("FW", F0W), ("FB", F0B)))
+    any_dist = (forces + magnitude((("MB", M_B[:, 0]), ("WIND", W[:, 0])))) > 0
+    if is_contact.all():  # every point a contact (or none at all): the same forces
+        contact_forces = forces
+    else:
+        contact_forces = magnitude((("FW", F0W[:, is_contact]), ("FB", F0B[:, is_contact])))
+    contact_on = (contact_forces + magnitude((("MC", M_c[:, 0]),))) > 0
     meta = dict(cfg=cfg, vehicle=vehicle, plant=plant, observer=observer, dist=dist, t=t_ctrl, W0=W[:, 0],
-                contact_on=contact_on, any_dist=any_dist, has_power=pa is not None,
+                contact_on=contact_on, any_dist=any_dist, has_power=pa is not None, zero=zero,
                 max_it=(MAX_ITER_STEP, MAX_ITER_OBSERVE), progress=progress)
     return _Run(a, key, meta)
 
@@ -665,31 +689,41 @@ def _stack(runs: list[_Run]) -> dict:
     """The runs' arrays with a leading vehicle axis (disturbance points and faults padded, inactive)."""
     D = max(r.arrays["PB"].shape[0] for r in runs)
     F = max(r.arrays["FCH"].shape[0] for r in runs)
+    pad = set()  # the arrays some run has fewer disturbance points or faults in
+    if any(r.arrays["PB"].shape[0] < D for r in runs):
+        pad.update(("FW", "FB", "PB", "ISC"))
+    if any(r.arrays["FCH"].shape[0] < F for r in runs):
+        pad.update(("FCH", "FKIND", "FFAC", "FACT"))
     out = {}
     for name in _ARGS:
-        parts = []
-        for r in runs:
-            v = r.arrays[name]
-            if name in ("FW", "FB") and v.shape[2] < D:
-                v = np.concatenate([v, np.zeros(v.shape[:2] + (D - v.shape[2], 3))], axis=2)
-            elif name == "PB" and v.shape[0] < D:
-                v = np.concatenate([v, np.zeros((D - v.shape[0], 3))])
-            elif name == "ISC" and v.shape[0] < D:
-                v = np.concatenate([v, np.zeros(D - v.shape[0], bool)])
-            elif name in ("FCH", "FKIND", "FFAC") and v.shape[0] < F:
-                v = np.concatenate([v, np.zeros(F - v.shape[0], v.dtype)])
-            elif name == "FACT" and v.shape[1] < F:
-                v = np.concatenate([v, np.zeros((v.shape[0], F - v.shape[1]), bool)], axis=1)
-            parts.append(v)
+        if name not in pad:
+            parts = [r.arrays[name] for r in runs]
+        else:
+            parts = [_padded(name, r.arrays[name], D, F) for r in runs]
         if name in _SPARSE:  # often all zero (calm air, no torque, no body force): only the others copied
             arr = np.zeros((len(parts),) + parts[0].shape, dtype=parts[0].dtype)
             for i, v in enumerate(parts):
-                if v.any():
+                if name not in runs[i].meta.get("zero", ()) and v.any():
                     arr[i] = v
             out[name] = arr
         else:
             out[name] = np.ascontiguousarray(np.stack(parts))
     return out
+
+
+def _padded(name: str, v: np.ndarray, D: int, F: int) -> np.ndarray:
+    """A run's array ``name`` padded to ``D`` disturbance points and ``F`` faults (inactive)."""
+    if name in ("FW", "FB") and v.shape[2] < D:
+        return np.concatenate([v, np.zeros(v.shape[:2] + (D - v.shape[2], 3))], axis=2)
+    if name == "PB" and v.shape[0] < D:
+        return np.concatenate([v, np.zeros((D - v.shape[0], 3))])
+    if name == "ISC" and v.shape[0] < D:
+        return np.concatenate([v, np.zeros(D - v.shape[0], bool)])
+    if name in ("FCH", "FKIND", "FFAC") and v.shape[0] < F:
+        return np.concatenate([v, np.zeros(F - v.shape[0], v.dtype)])
+    if name == "FACT" and v.shape[1] < F:
+        return np.concatenate([v, np.zeros((v.shape[0], F - v.shape[1]), bool)], axis=1)
+    return v
 
 
 def _run_group(runs: list[_Run], threads: int = 1) -> tuple[dict, np.ndarray, float]:
@@ -698,7 +732,7 @@ def _run_group(runs: list[_Run], threads: int = 1) -> tuple[dict, np.ndarray, fl
     a = _stack(runs)
     n, K, S = runs[0].key[:3]
     B = len(runs)
-    OUT = np.empty((B, K, log_layout(n)["width"].stop))
+    OUT = np.empty((B, K, _layout(n)["width"].stop))
     it_step, it_obs = runs[0].meta["max_it"]
     cuts = np.linspace(0, B, min(max(1, threads), B) + 1).astype(int)
 
@@ -755,7 +789,7 @@ def _log_columns(n: int, has_power: bool, wind_mode: bool, detectors: tuple) -> 
 
     cols = (schema.columns(n, optional=has_power, localisation=False, wind=wind_mode)
             + [c for d in detectors for c in schema.detector_columns(d)])
-    L = log_layout(n)
+    L = _layout(n)
     o_obs = L["obs"].start
     src: dict[str, int] = {}  # float column -> output column
     bsrc: dict[str, int] = {}  # boolean column -> output column (> 0.5)
@@ -834,7 +868,7 @@ def _observer_config(ocfg, sensors):
 
 def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     """The :class:`~aerowrench.sim.harness.SimResult` of vehicle ``b`` of a kernel call."""
-    from ..kernels import OBS_CHANNELS
+    from ..kernels import OBS_CHANNELS, OBS_OUT
     from . import schema
     from .harness import SimResult
     from .metrics import compute_metrics
@@ -858,18 +892,18 @@ def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     for base, key in (("ref_p_W", "RP"), ("ref_v_W", "RV"), ("ref_a_W", "RA")):
         FB[e[base]] = run.arrays[key].T
     FB[e["ref_yaw"]] = run.arrays["RYAW"]
-    L = log_layout(n)
-    f_ext, m_ext = O[:, L["f_ext_W"]], O[:, L["m_ext_B"]]
+    L = _layout(n)
+    # force and torque side by side in the layout (f_*_W then m_*_B): six columns at a time
+    i_ext, i_con, i_aero = L["f_ext_W"].start, L["f_contact_W"].start, L["f_aero_W"].start
+    wrench_other = O[:, i_ext:i_ext + 6]
     if has_power:  # the aerodynamic plant: the rest is what the disturbances (or a plant's own loads) add
-        f_other, m_other = f_ext - O[:, L["f_aero_W"]], m_ext - O[:, L["m_aero_B"]]
-    else:
-        f_other, m_other = f_ext, m_ext
+        wrench_other = wrench_other - O[:, i_aero:i_aero + 6]
 
-    def nonzero(*arrs):
-        return np.any(np.concatenate([np.abs(q) > 1e-9 for q in arrs], axis=1), axis=1)
+    def nonzero(q):
+        return (np.abs(q) > 1e-9).any(axis=1)
 
-    BB[e["true_contact"]] = m["contact_on"] | nonzero(O[:, L["f_contact_W"]], O[:, L["m_contact_B"]])
-    BB[e["true_disturbed"]] = m["any_dist"] | nonzero(f_other, m_other)
+    BB[e["true_contact"]] = m["contact_on"] | nonzero(O[:, i_con:i_con + 6])
+    BB[e["true_disturbed"]] = m["any_dist"] | nonzero(wrench_other)
     dm = observer._det
     thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate, "power": dm.power_gate}
     for d in observer.detector_names:
@@ -914,7 +948,22 @@ def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
         "observer_config": _observer_config(ocfg, cfg.sensors),
         "compiled": True,
     }
-    metrics = compute_metrics(columns, cfg, info)
+    # the vector columns the metrics read, as (K, 3) arrays straight from the kernel's output
+    o_obs = L["obs"].start
+
+    def vec3(start):
+        return np.ascontiguousarray(O[:, start:start + 3])
+
+    vectors = {"true_f_ext_W": vec3(L["f_ext_W"].start), "true_m_ext_B": vec3(L["m_ext_B"].start),
+               "est_f_ext_W": vec3(o_obs + OBS_OUT["f_ext_W"]),
+               "est_m_ext_B": vec3(o_obs + OBS_OUT["m_ext_B"]), "true_p_W": vec3(L["x"].start),
+               "ref_p_W": np.ascontiguousarray(run.arrays["RP"], dtype=float)}
+    if wind_mode:
+        vectors.update(true_wind_W=np.ascontiguousarray(m["W0"], dtype=float),
+                       est_wind_W=vec3(o_obs + OBS_OUT["wind_W"]),
+                       true_f_contact_W=vec3(L["f_contact_W"].start),
+                       est_f_contact_W=vec3(o_obs + OBS_OUT["f_contact_W"]))
+    metrics = compute_metrics(columns, cfg, info, _vectors=vectors)
     metrics.update(observer.stats())
     if m["progress"] is not None:
         m["progress"](1.0)

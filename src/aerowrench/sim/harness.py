@@ -349,9 +349,38 @@ def sample_run(vehicle: VehicleParams, trajectory, disturbances, cfg: SimConfig,
     else:
         W = np.zeros((K, S, 3))
     p0 = ref[0][0] if cfg.initial_position is None else np.asarray(cfg.initial_position, float)
+    _share_derived(vehicle)
     x0, om0 = hover_state(vehicle, p0, float(ref[3][0]))
     return RunSamples(plant, dist, K, S, t_ctrl, t_phys, tuple(ref), F_W.reshape(K, S, D, 3),
                       F_B.reshape(K, S, D, 3), M_B.reshape(K, S, 3), M_c.reshape(K, S, 3), W, x0, om0)
+
+
+#: a vehicle's matrices derived from others (``allocation_pinv`` from ``allocation_matrix``,
+#: ``J_inv`` from ``J``), read-only, by the matrix they are derived from: vehicles that differ
+#: elsewhere (a mass) share them rather than invert the same matrix again
+_DERIVED: dict = {}
+
+
+def _share_derived(vehicle) -> None:
+    """Give ``vehicle`` the derived matrices of an earlier vehicle with the same source matrix
+    (the same numbers its own cached properties would compute)."""
+    cache = getattr(vehicle, "__dict__", None)
+    if not isinstance(vehicle, VehicleParams) or cache is None:
+        return
+    for name, source in (("allocation_pinv", "allocation_matrix"), ("J_inv", "J")):
+        if name in cache:
+            continue
+        src = np.asarray(getattr(vehicle, source))
+        key = (name, src.dtype.str, src.shape, src.tobytes())
+        hit = _DERIVED.get(key)
+        if hit is None:
+            hit = np.array(getattr(vehicle, name))  # computed (and kept) by the vehicle itself
+            hit.flags.writeable = False
+            if len(_DERIVED) >= 64:
+                _DERIVED.clear()
+            _DERIVED[key] = hit
+        else:
+            cache[name] = hit
 
 
 def _noise_spec(s: SensorParams) -> dict:
