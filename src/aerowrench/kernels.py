@@ -983,14 +983,15 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "flying_omega2", "release_floor2", "release_keep2", "reacquire_time", "sigma_p0",
                "saturation_disarms", "adapt_q", "adapt_q_drag", "adapt_bound", "adapt_bound_drag",
                "adapt_vertical_window", "adapt_vertical_sigma", "adapt_drag_airspeed",
-               "adapt_max_airspeed", "release_floor_m2")
+               "adapt_max_airspeed", "release_floor_m2", "release_torque_veto2", "release_on_drop",
+               "restore_wind_onset", "restore_wind_lookback")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
              "pending": 24, "wind_pending": 25, "has_aero": 26, "aero": 27, "valid": 33,
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
-             "reacquire_until": 43, "aero_gain": 44}
-OBS_STATE_SIZE = 47
+             "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47}
+OBS_STATE_SIZE = 48
 #: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
 OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
@@ -1052,8 +1053,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     wind) or (7,) (with online adaptation: the wind, the model's log-gains and the vertical wind's mean,
     :func:`wind_ekf_step`) and its covariance ``WP``, last accepted sample per channel ``last_has``
     (7,), ``last_t`` (7,), ``last_val`` (7, max(4, n)), the release rule's ring of the last ``M``
-    samples' ``(f_ext_W, f_contact_W, previous flag, m_ext_B, m_contact_B, saturated)`` ``HIST``
-    (M, 14) (wind mode), ``counts`` (12,)
+    samples' ``(f_ext_W, f_contact_W, previous flag, m_ext_B, m_contact_B, saturated, wind_W)``
+    ``HIST`` (M, 17) (wind mode), ``counts`` (12,)
     int: dropped per channel and clock, coasted, invalid, saturated, model-invalid samples. Output:
     ``out`` (:data:`OBS_OUT_SIZE`, N) (:data:`OBS_OUT`), one contiguous row per quantity.
     """
@@ -1074,6 +1075,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     sig_p = np.empty(n)
     wout = np.zeros(13)
     e = np.empty(6)
+    a_prev = np.zeros(6)
     # online adaptation: the wind filter's state carries the model's log-gains (WX (6,)) or not (3,)
     qg = np.array([fp[53], fp[53], fp[54]])
     gbound = np.array([fp[55], fp[55], fp[56]])
@@ -1222,6 +1224,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 # the wind converges first; nothing is learnt at a rotor limit nor within arm_time of a
                 # release (the manoeuvre that follows a contact)
                 learn = t - t0 >= fp[24] and t >= S[43] + fp[24] and not saturated
+                for i in range(6):
+                    a_prev[i] = S[27 + i]
                 wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, use_f, sig_p, sig_f,
                               fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
                               fp[44], fp[45], nit, fp[29], qg, gbound, learn, fp[57], fp[58], fp[59],
@@ -1233,6 +1237,15 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     S[27 + i] = wout[3 + i]
                 for i in range(3):
                     S[44 + i] = wout[10 + i]
+                if S[47] > 0.5 and S[26] > 0.5:
+                    # the wind was restored at the flag's rise: the contact estimate (and the known
+                    # terms it was integrated against) follow the model's change, the external
+                    # wrench (the momentum's) stays
+                    for i in range(6):
+                        dl = wout[3 + i] - a_prev[i]
+                        S[i] -= dl
+                        S[12 + i] += dl
+                    S[47] = 0.0
                 S[26] = 1.0
                 nis_f = wout[0]
                 nis_p = S[19]
@@ -1340,8 +1353,17 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 HIST[idx, 10 + i] = S[3 + i]
             HIST[idx, 6] = S[21]
             HIST[idx, 13] = 1.0 if saturated else 0.0
+            for i in range(3):
+                HIST[idx, 14 + i] = WX[i]
             S[41], S[42] = hlen, head
-            if S[21] > 0.5 and hlen > M - 1 and HIST[head, 6] > 0.5:
+            # flagged throughout the window (its M samples), not a flicker
+            run = S[21] > 0.5 and hlen > M - 1
+            if run:
+                for j in range(M):
+                    if HIST[j, 6] < 0.5:
+                        run = False
+                        break
+            if run:
                 c2 = 0.0
                 d2 = 0.0
                 c2h = 0.0
@@ -1362,7 +1384,16 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     d = me - HIST[head, 7 + i] + cm
                     cm2 += cm * cm
                     dm2 += d * d
-                release = c2 > fp[48] and d2 <= fp[49] * c2
+                # the external force dropped so, or the contact estimate itself did (what the model
+                # explains of the manoeuvre after a contact is not taken for the contact)
+                n2 = 0.0
+                for i in range(3):
+                    n2 += S[i] * S[i]
+                release = c2 > fp[48] and (d2 <= fp[49] * c2 or n2 <= fp[49] * c2)
+                if release and cm2 > fp[62] and dm2 > fp[49] * cm2:
+                    # but not while the contact's torque, clear of the model's error, stays: a gust
+                    # moved the force
+                    release = False
                 if (not release and c2h > fp[48] and d2h <= fp[49] * c2h and cm2 > fp[61]
                         and dm2 <= fp[49] * cm2):
                     # a vertical gust may hide the force's drop: then the horizontal force and the
@@ -1450,6 +1481,37 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         out[37, k] = dt
         # carried to the next sample
         if in_domain:  # outside it, what the detectors said last holds for the wind filter
+            # the flag, up throughout the release window, drops with the detectors armed: the contact
+            # has ended as for a release (the wind re-acquires, the estimate restarts)
+            dropped = fp[63] > 0.5 and wind_mode and armed and S[21] > 0.5 and not fused and t >= S[43]
+            if dropped:
+                dropped = int(S[41]) > HIST.shape[0] - 1
+                for j in range(HIST.shape[0]):
+                    if HIST[j, 6] < 0.5:
+                        dropped = False
+            if dropped:
+                S[43] = t + fp[50]
+                for i in range(6):
+                    S[i] = 0.0
+                for i in range(3):
+                    for j in range(WP.shape[0]):
+                        WP[i, j] = 0.0
+                        WP[j, i] = 0.0
+                    WP[i, i] = fp[51] * fp[51]
+            # a flag rises, down throughout the window before: the wind goes back to its value
+            # restore_wind_lookback before (what the filter learnt from the contact's first samples is
+            # undone); the contact estimate follows at the next wind update (restore_pending)
+            if fp[64] > 0.5 and wind_mode and S[21] < 0.5 and fused and int(S[41]) > HIST.shape[0] - 1:
+                fresh = t >= S[43]
+                for j in range(HIST.shape[0]):
+                    if HIST[j, 6] > 0.5:
+                        fresh = False
+                if fresh:
+                    # the row restore_wind_lookback samples back (the oldest is M - 1 back)
+                    hd = (int(S[42]) + HIST.shape[0] - 1 - int(fp[65])) % HIST.shape[0]
+                    for i in range(3):
+                        WX[i] = HIST[hd, 14 + i]
+                    S[47] = 1.0
             S[21] = 1.0 if fused else 0.0
         S[23] = t
         S[33] = 1.0 if usable else 0.0

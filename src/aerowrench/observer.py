@@ -472,11 +472,13 @@ class ObserverState(NamedTuple):
     valid : bool, the previous estimate was valid, not saturated and in the model's domain
     rearm_until : float, s: no detector fires before (recovery after an invalid, saturated or
         out-of-model stretch)
-    history : tuple of (f_ext_W, f_contact_W, m_ext_B, m_contact_B, saturated) of the last ``2/K``
-        of samples (wind mode): the release rule's memory
+    history : tuple of (f_ext_W, f_contact_W, m_ext_B, m_contact_B, saturated, previous flag, wind_W)
+        of the last ``2/K`` of samples (wind mode): the release rule's memory
     flagged_run : int, consecutive samples (this one included) on which the gating flag was up
     reacquire_until : float, s: the wind filter re-acquires from the force until then (after a
         release), the detectors off
+    restore_pending : bool, the wind was put back at a flag's rise; the contact estimate follows the
+        model's change at the next wind update
     """
 
     wrench: EstimatorState
@@ -493,6 +495,7 @@ class ObserverState(NamedTuple):
     history: tuple = ()
     reacquire_until: float = -math.inf
     flagged_run: int = 0
+    restore_pending: bool = False
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -727,6 +730,9 @@ class Observer:
             self._release_floor2 = wp.min_contact_force**2
             self._release_floor_m2 = wp.min_contact_torque**2
             self._release_keep2 = (1.0 - wp.release_fraction) ** 2
+            self._release_veto2 = wp.release_torque_veto**2
+            # the wind restored at a flag's rise: this many samples back (within the release window)
+            self._restore_n = min(self._release_n, max(1, round(wp.restore_wind_lookback / self.dt)))
         self._needs = ESTIMATOR_CHANNELS[config.estimator]
         self._needs_all = tuple(dict.fromkeys(self._needs + (WIND_CHANNELS if config.wind else ())))
         self._rearm_time = (vcfg.rearm_time if vcfg.rearm_time is not None
@@ -814,7 +820,7 @@ class Observer:
         in_domain = model_valid and not (saturated and self._saturation_disarms)
         # 1. wind and the model's aerodynamic wrench (the filter only predicts over dropped samples;
         #    outside the domain the force says nothing about the air)
-        aero = st.aero
+        aero, wrench, restore_pending = st.aero, st.wrench, st.restore_pending
         wind_state, nis_f, nis_p, wind_W, wind_pending = st.wind, 0.0, 0.0, None, st.wind_pending + dt
         reacquiring = t < st.reacquire_until
         if we is not None:
@@ -828,13 +834,20 @@ class Observer:
                 # the model's wrench, and the force-balance gain's correction it includes (adaptation)
                 aero, nis_f, nis_p, wind_pending = (wo.f_aero_W, wo.m_aero_B, wo.f_gain_W), wo.nis_force, \
                     wind_state.nis_power_avg, 0.0
+                if restore_pending and st.aero is not None:
+                    # the wind was put back at the flag's rise: the contact estimate (and the known
+                    # terms it was integrated against) follow the model's change, the external wrench
+                    # (the momentum's) stays
+                    df, dm = aero[0] - st.aero[0], aero[1] - st.aero[1]
+                    wrench = wrench._replace(f_W=wrench.f_W - df, m_B=wrench.m_B - dm,
+                                             kf_W=wrench.kf_W + df, km_B=wrench.km_B + dm)
+                    restore_pending = False
             elif aero is None:
                 aero = (np.zeros(3), np.zeros(3), np.zeros(3))
             wind_W = wind_state.x[:3].copy()
         # 2. the external wrench; with a model, the estimator's output is the contact remainder
         pending = st.pending + dt
         coasting = held is None or not all(ok.get(ch, False) for ch in self._needs)
-        wrench = st.wrench
         if not coasting:
             span = pending
             if pending > self.config.validity.max_gap:
@@ -856,16 +869,13 @@ class Observer:
         history, reacquire_until = st.history, st.reacquire_until
         flagged_run = st.flagged_run + 1 if st.contact else 0
         if we is not None:
-            history, release = self._release(history, (f_ext, f_c, m_ext, m_c, saturated), flagged_run)
+            history, release = self._release(history, (f_ext, f_c, m_ext, m_c, saturated, st.contact,
+                                                        wind_state.x[:3].copy()), flagged_run)
             if release:
                 # the contact has ended: its estimate restarts from zero (instead of decaying over
                 # 1/K) and the wind filter re-acquires, from the force, what changed meanwhile
                 reacquire_until = t + we.params.reacquire_time
-                P = wind_state.P.copy()  # the wind's uncertainty reset; the learnt model's kept
-                P[:3, :] = 0.0
-                P[:, :3] = 0.0
-                P[:3, :3] = np.eye(3) * we.params.sigma_p0**2
-                wind_state = wind_state._replace(P=P)
+                wind_state = wind_state._replace(P=self._wind_p_reset(wind_state.P))
                 wrench = wrench._replace(f_W=np.zeros(3), m_B=np.zeros(3))
                 f_c, m_c = wrench.f_W, wrench.m_B
                 f_ext, m_ext = aero[0].copy(), aero[1].copy()
@@ -878,13 +888,32 @@ class Observer:
         # outside the domain the detectors are off, but for the wind filter what they said last holds
         # (otherwise a contact that saturates the rotors would be learnt as wind)
         gate = contact if in_domain else st.contact
+        if we is not None and in_domain:
+            wp = we.params
+            if (wp.release_on_drop and armed and st.contact and not contact and t >= reacquire_until
+                    and flagged_run > self._release_n):
+                # the flag, up throughout the release window, drops with the detectors armed: the
+                # contact has ended as for a release (the wind re-acquires, the estimate restarts)
+                reacquire_until = t + wp.reacquire_time
+                wind_state = wind_state._replace(P=self._wind_p_reset(wind_state.P))
+                wrench = wrench._replace(f_W=np.zeros(3), m_B=np.zeros(3))
+            elif (wp.restore_wind_onset and not st.contact and contact and t >= reacquire_until
+                  and len(history) == self._release_n + 1 and not any(h[5] for h in history)):
+                # a flag rises, down throughout the window before: the wind goes back to its value
+                # restore_wind_lookback before (what the filter learnt from the contact's first
+                # samples, before the flag rose, is undone)
+                x = wind_state.x.copy()
+                x[:3] = history[-1 - self._restore_n][6]
+                wind_state = wind_state._replace(x=x)
+                restore_pending = True
         # 4. the contact point, from the contact part in the body frame
         c_pt = c_std = None
         if self.localiser is not None:
             R = quat_to_rotmat(held.q_WB if held is not None else np.array([1.0, 0.0, 0.0, 0.0]))
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
         self.state = ObserverState(wrench, wind_state, gate, t0, t, last, pending, wind_pending, aero,
-                                   usable, rearm_until, history, reacquire_until, flagged_run)
+                                   usable, rearm_until, history, reacquire_until, flagged_run,
+                                   restore_pending)
         self.held_measurement = held if held is not None else meas
         if not valid:
             self.invalid_samples += 1
@@ -896,29 +925,45 @@ class Observer:
                         f_c, m_c, dets, contact, c_pt, c_std, valid, coasting,
                         tuple(ch for ch, g in ok.items() if not g), saturated, model_valid)
 
+    def _wind_p_reset(self, P):
+        """The wind filter's covariance with the wind's uncertainty reset to ``sigma_p0`` (the learnt
+        model's kept): the re-acquisition after a release."""
+        P = P.copy()
+        P[:3, :] = 0.0
+        P[:, :3] = 0.0
+        P[:3, :3] = np.eye(3) * self.wind_estimator.params.sigma_p0**2
+        return P
+
     def _release(self, history: tuple, sample: tuple, flagged_run: int) -> tuple[tuple, bool]:
         """The release rule (wind mode): the history with this ``sample`` ``(f_ext_W, f_contact_W,
-        m_ext_B, m_contact_B, saturated)``, and whether a flagged contact has ended: flagged
-        throughout the last ``2/K``, over which the external force dropped by at least
-        ``release_fraction`` of the contact force estimated at its start (a contact ends in a step;
-        wind changes slowly). In turbulence a vertical gust (the inflow) moves the vertical
-        aerodynamic force by up to a newton within a second, and may hide the drop: then the
-        horizontal force and the torque having both dropped so, with no rotor at a limit over the
-        window (its transients move the torque estimate while a contact lasts), release too."""
+        m_ext_B, m_contact_B, saturated, previous flag, wind_W)``, and whether a flagged contact has
+        ended: flagged throughout the last ``2/K``, over which the external force, or the contact
+        estimate itself, dropped by at least ``release_fraction`` of the contact force estimated at
+        its start (a contact ends in a step; wind changes slowly; what the model explains of the
+        manoeuvre after a contact is no contact) -- unless the contact's torque, above
+        ``release_torque_veto``, stayed (a gust moved the force). In turbulence a vertical gust (the
+        inflow) moves the vertical aerodynamic force by up to a newton within a second, and may hide
+        the drop: then the horizontal force and the torque having both dropped so, with no rotor at
+        a limit over the window (its transients move the torque estimate while a contact lasts),
+        release too."""
         n = self._release_n
         history = (history + (sample,))[-(n + 1):]
         if flagged_run <= n:  # flagged throughout the window (n + 1 samples), not a flicker
             return history, False
-        f_ext, _, m_ext, _, _ = sample
-        f_old, c_old, m_old, cm_old, _ = history[0]
+        f_ext, f_c, m_ext = sample[0], sample[1], sample[2]
+        f_old, c_old, m_old, cm_old = history[0][:4]
 
         def dropped(now, old, c, floor2):
             c2 = float(c @ c)
             d = now - old + c  # what the drop leaves of the old contact force (torque)
             return c2 > floor2 and float(d @ d) <= self._release_keep2 * c2
 
-        if dropped(f_ext, f_old, c_old, self._release_floor2):
-            return history, True
+        c2 = float(c_old @ c_old)
+        if dropped(f_ext, f_old, c_old, self._release_floor2) or (
+                c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_keep2 * c2):
+            cm2 = float(cm_old @ cm_old)
+            dm = m_ext - m_old + cm_old
+            return history, not (cm2 > self._release_veto2 and float(dm @ dm) > self._release_keep2 * cm2)
         return history, (dropped(f_ext[:2], f_old[:2], c_old[:2], self._release_floor2)
                          and dropped(m_ext, m_old, cm_old, self._release_floor_m2)
                          and not any(h[4] for h in history))
@@ -1019,6 +1064,9 @@ class Observer:
                       adapt_vertical_sigma=wp.adapt_vertical_sigma,
                       adapt_drag_airspeed=wp.adapt_drag_airspeed if wp.adapt_drag else math.inf,
                       adapt_max_airspeed=wp.adapt_max_airspeed)
+            fp.update(release_torque_veto2=self._release_veto2, release_on_drop=float(wp.release_on_drop),
+                      restore_wind_onset=float(wp.restore_wind_onset),
+                      restore_wind_lookback=float(self._restore_n))
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 
@@ -1054,7 +1102,7 @@ class Observer:
               "WP": np.eye(3) if ws is None else np.array(ws.P, float),
               "last_has": np.zeros(7, bool), "last_t": np.zeros(7),
               "last_val": np.zeros((7, max(4, self.vehicle.n_rotors))),
-              "HIST": np.zeros((1 if we is None else self._release_n + 1, 14))}
+              "HIST": np.zeros((1 if we is None else self._release_n + 1, 17))}
         self._run_state = ks
         return ks
 

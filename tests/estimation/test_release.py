@@ -1,5 +1,10 @@
 """The release rule in turbulence: a contact's end seen in the horizontal force and the torque when a
-vertical gust moves the force."""
+vertical gust moves the force; the torque check that holds a contact a gust would release; the wind
+restored at a flag's rise; a flag's own drop taken as a release."""
+
+import math
+
+import pytest
 
 from aerowrench.experiments.runner import scenario_run
 from aerowrench.experiments.scenarios import find_scenario, load_scenario
@@ -20,3 +25,62 @@ def test_flag_drops_when_a_gust_hides_the_force_drop():
     assert len(m["contact_release_times_s"]) == 3
     assert max(m["contact_release_times_s"]) <= 0.3
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0
+
+
+def _run(name: str, seed: int, **wind) -> dict:
+    """A scenario run's metrics, the ``[wind]`` fields ``wind`` changed."""
+    import dataclasses
+
+    _, run = scenario_run(load_scenario(find_scenario(name)), seed=seed)
+    if wind:
+        cfg = run["config"]
+        obs = cfg.observer.model_copy(update={"wind": cfg.observer.wind.model_copy(update=wind)})
+        run["config"] = dataclasses.replace(cfg, observer=obs)
+    return simulate(**run, compiled=True).metrics
+
+
+def test_a_force_drop_does_not_release_while_the_contact_torque_stays():
+    """``sweep_contact_turbulence``, run seed 1045: a 0.76 N off-centre contact (8-12 s) in about
+    10 m/s of light turbulence. At 9.7 s a vertical gust moves the external force by half the
+    contact's within the release window, while the contact torque (0.095 N·m) stays: without the
+    torque check the flag was released, the re-acquiring wind learnt the contact, and the flag
+    latched to the end of the run; with it the contact is held and released 0.13 s after its end
+    (measured), no false stretch."""
+    m = _run("sweep_contact_turbulence", 1045)
+    assert m["contact_release_times_s"] == [pytest.approx(0.13, abs=0.05)]
+    assert not m["contact_latched"] and m["contact_false_stretches"] == 0
+    assert _run("sweep_contact_turbulence", 1045, release_torque_veto=math.inf)["contact_latched"]
+
+
+def test_the_wind_learnt_before_the_flag_rose_is_undone():
+    """``mismatch_contact_1n``, run seed 1042 (about 11.5 m/s): the first 1 N contact's first samples,
+    before the flag rose, pulled the wind 3 m/s off (the force gate let them through), so the
+    contact estimate was a fifth of the contact's and the flag latched from the first contact to
+    the end of the run. Put back at the flag's rise to its value 0.1 s before, the wind is right:
+    the three contacts release in 0.15, 0.52, 0.54 s (measured), no false stretch."""
+    m = _run("mismatch_contact_1n", 1042)
+    assert len(m["contact_release_times_s"]) == 3 and max(m["contact_release_times_s"]) <= 0.65
+    assert not m["contact_latched"] and m["contact_false_stretches"] == 0
+    assert _run("mismatch_contact_1n", 1042, restore_wind_onset=False)["contact_latched"]
+
+
+def test_a_flag_that_drops_by_itself_reacquires_the_wind():
+    """``mismatch_contact_1n``, run seed 1005 (11-13 m/s, rotors at a limit in the contacts): after
+    the first contact the flag comes down by itself (the release rule never fired: the held wind had
+    drifted), and with the wind still held it flickered back up 3 times (false stretches). Taken as
+    a release, the drop re-acquires the wind: no false stretch (measured)."""
+    m = _run("mismatch_contact_1n", 1005)
+    assert m["contact_false_stretches"] == 0 and not m["contact_latched"]
+    assert _run("mismatch_contact_1n", 1005, release_on_drop=False)["contact_false_stretches"] == 3
+
+
+@pytest.mark.parametrize(("field", "value"), [("release_torque_veto", 0.0), ("release_torque_veto", math.nan),
+                                              ("restore_wind_lookback", 0.0),
+                                              ("restore_wind_lookback", math.inf)])
+def test_release_settings_are_validated(field, value):
+    from aerowrench.errors import ParameterError
+    from aerowrench.estimation.wind import WindEstimatorParams
+
+    with pytest.raises(ParameterError, match=f"wind.{field}"):
+        WindEstimatorParams(**{field: value})
+    WindEstimatorParams(release_torque_veto=math.inf)  # inf: the torque check off

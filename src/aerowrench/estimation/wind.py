@@ -116,9 +116,25 @@ class WindEstimatorParams:
         The release rule (in :class:`~aerowrench.observer.Observer`): while a contact is flagged
         the wind is held, so after the contact ends the wind's change meanwhile would keep the
         flag up. A contact is taken as ended when, over the estimator's settling time ``2/K``,
-        the external force has dropped by at least this fraction of the contact force estimated
-        at its start; the contact estimate then restarts from zero and the wind filter re-acquires
-        from the force.
+        the external force, or the contact estimate itself, has dropped by at least this fraction
+        of the contact force estimated at its start; the contact estimate then restarts from zero
+        and the wind filter re-acquires from the force.
+    release_torque_veto : float
+        The release rule's torque check (N·m): a force drop does not release while the contact
+        torque estimated at the window's start exceeded this and has not dropped by
+        ``release_fraction`` too (a gust moved the force; the contact still holds). inf: no check.
+    release_on_drop : bool
+        A flag that was up throughout the release window and drops with the detectors armed ends
+        the contact as a release does (re-acquisition, estimate restarted): without it the held wind
+        lets the flag flicker back up.
+    restore_wind_onset : bool
+        When a flag rises after a flag-free window of ``2/K``, the wind goes back to its value
+        ``restore_wind_lookback`` before (what the filter learnt from the contact's first samples,
+        before the flag rose, is undone); the contact estimate follows the model's change.
+    restore_wind_lookback : float
+        How far back (s) that wind is taken (at most the release window ``2/K``): a flag rises
+        within a few samples of a contact's onset, and farther back the wind itself has moved
+        (measured: 0.1 s gave fewer false stretches in the contact sweeps than 0.2 or 0.4 s).
     reacquire_time : float
         Seconds of that re-acquisition (force not gated, wind uncertainty reset to ``sigma_p0``;
         the detectors are off meanwhile).
@@ -177,6 +193,10 @@ class WindEstimatorParams:
     min_contact_torque: float = 0.02
     model_residual_force: float | None = None
     release_fraction: float = 0.5
+    release_torque_veto: float = 0.04
+    release_on_drop: bool = True
+    restore_wind_onset: bool = True
+    restore_wind_lookback: float = 0.1
     reacquire_time: float = 0.3
     adapt: bool = False
     adapt_sigma0: float = 0.03
@@ -197,15 +217,18 @@ class WindEstimatorParams:
                                  f"{', '.join(WIND_METHODS)}")
         for f in ("q_wind", "sigma_p0", "model_rel_force", "power_model_W", "false_alarm_rate", "mlp_tau",
                   "q_contact_factor", "arm_time", "power_window", "min_contact_force", "min_contact_torque",
-                  "release_fraction", "reacquire_time", "adapt_sigma0", "adapt_sigma0_drag", "adapt_q",
-                  "adapt_q_drag", "adapt_bound", "adapt_bound_drag", "adapt_vertical_window",
-                  "adapt_vertical_sigma", "adapt_drag_airspeed"):
+                  "release_fraction", "reacquire_time", "restore_wind_lookback", "adapt_sigma0",
+                  "adapt_sigma0_drag", "adapt_q", "adapt_q_drag", "adapt_bound", "adapt_bound_drag",
+                  "adapt_vertical_window", "adapt_vertical_sigma", "adapt_drag_airspeed"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"wind.{f}", f"must be finite and > 0, got {v!r}")
         r = self.model_residual_force
         if r is not None and not (math.isfinite(r) and r >= 0):
             raise ParameterError("wind.model_residual_force", f"must be finite and >= 0, got {r!r}")
+        if not (self.release_torque_veto > 0):  # inf: no torque check
+            raise ParameterError("wind.release_torque_veto", f"must be > 0 (inf: off), got "
+                                 f"{self.release_torque_veto!r}")
         if not (self.adapt_max_airspeed > 0):  # inf: no limit
             raise ParameterError("wind.adapt_max_airspeed", f"must be > 0, got {self.adapt_max_airspeed!r}")
         if self.release_fraction >= 1.0:
