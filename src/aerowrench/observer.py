@@ -710,6 +710,7 @@ class Observer:
             # and the model's own steady error, stated by its fit (or given); along the body axes,
             # taken on the world axes the remainder is tested in (near hover they coincide)
             var0[:3] += self.model_residual_force**2
+            wp = self.wind_estimator.params  # the model's relative error resolved
             rel2 = wp.model_rel_force**2
             gate, pgate = self.wind_estimator.gate, self.wind_estimator.power_gate
             ptest, arm_time = wp.power_test, wp.arm_time

@@ -13,7 +13,7 @@ import pytest
 
 from aerowrench import kernels
 from aerowrench.aero.model import INFLOW_NEWTON, EstimatorAeroModel
-from aerowrench.estimation.wind import WindEstimatorParams
+from aerowrench.estimation.wind import WindEstimatorParams, resolve_params
 from aerowrench.experiments.scenarios import models_dir
 from aerowrench.rotations import quat_to_rotmat
 
@@ -108,7 +108,7 @@ def numpy_ekf_step(x, P, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
 
 @pytest.mark.parametrize("adapt", [False, True])
 def test_wind_ekf_step_matches_numpy_transcription(adapt):
-    pa = WindEstimatorParams(adapt=adapt)
+    pa = resolve_params(WindEstimatorParams(adapt=adapt), MODEL)
     rng = np.random.default_rng(3)
     n = MODEL.n_rotors
     qg = np.array([pa.adapt_q, pa.adapt_q, pa.adapt_q_drag])

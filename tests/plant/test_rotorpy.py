@@ -87,7 +87,31 @@ def test_rotorpy_log_read_back_gives_the_push(tmp_path):
     np.testing.assert_allclose(before, 0.0, atol=0.03)
 
 
-def test_identified_vertical_aerodynamics_give_the_wind_on_rotorpy(tmp_path):
+@pytest.fixture(scope="module")
+def identified(tmp_path_factory):
+    """RotorPy's Hummingbird identified on its calm flights (hover, a circle at 5 m/s), read back
+    through the vehicle file ``identify`` writes: (result, model, folder)."""
+    import pandas as pd
+
+    from aerowrench.io.identify import identify, read_vehicle_bundle, write_vehicle_file
+
+    tmp_path = tmp_path_factory.mktemp("rotorpy_id")
+    veh = rp.vehicle_from_rotorpy("hummingbird")
+    calm = [rp.fly("hummingbird", 6.0, seed=10),
+            rp.fly("hummingbird", 14.0, trajectory="circle", speed=5.0, radius=6.0, seed=11)]
+    t0 = 0.0
+    for df in calm:
+        df["t"] += t0
+        t0 = float(df["t"].iloc[-1]) + 0.01
+    both = pd.concat(calm, ignore_index=True)
+    both.attrs = dict(calm[0].attrs)
+    res = identify(read_table(rp.write_log(both, tmp_path / "calm.csv")), veh, mass=veh.mass)
+    model = read_vehicle_bundle(write_vehicle_file(res.vehicle, tmp_path / "v.toml", identification=res)
+                                ).aero_model()
+    return res, model, tmp_path
+
+
+def test_identified_vertical_aerodynamics_give_the_wind_on_rotorpy(identified):
     """Identify on RotorPy's calm flights (hover, a circle at 5 m/s), estimate on a held-out hover in
     6 m/s of steady wind (force-based wind filter on the identified model).
 
@@ -100,29 +124,15 @@ def test_identified_vertical_aerodynamics_give_the_wind_on_rotorpy(tmp_path):
     0.45 N phantom contact, flagged on 85 % of the flight."""
     from dataclasses import replace
 
-    import pandas as pd
-
-    from aerowrench.io.identify import identify, read_vehicle_bundle, write_vehicle_file
     from aerowrench.io.offline import sensor_noise_from_log
     from aerowrench.observer import Observer
 
-    veh = rp.vehicle_from_rotorpy("hummingbird")
-    calm = [rp.fly("hummingbird", 6.0, seed=10),
-            rp.fly("hummingbird", 14.0, trajectory="circle", speed=5.0, radius=6.0, seed=11)]
-    t0 = 0.0
-    for df in calm:
-        df["t"] += t0
-        t0 = float(df["t"].iloc[-1]) + 0.01
-    both = pd.concat(calm, ignore_index=True)
-    both.attrs = dict(calm[0].attrs)
-    res = identify(read_table(rp.write_log(both, tmp_path / "calm.csv")), veh, mass=veh.mass)
+    res, model, tmp_path = identified
     d = res.drag
     print("identified d_xy", 0.5 * (d["d_x"] + d["d_y"]), "d_z", d["d_z"], "k_inflow", d["k_inflow"])
     assert d["d_z"] > 0 and d["k_inflow"] > 0
     assert d["d_z_ci"] < 0.1 * d["d_z"] and d["k_inflow_ci"] < 0.1 * d["k_inflow"]
     # the model as the estimator reads it: through the vehicle file identify writes
-    model = read_vehicle_bundle(write_vehicle_file(res.vehicle, tmp_path / "v.toml", identification=res)
-                                ).aero_model()
     assert (model.d_z, model.k_inflow) == (d["d_z"], d["k_inflow"])
     log = read_table(rp.write_log(rp.fly("hummingbird", 10.0, wind_W=(6.0, 0.0, 0.0), seed=12),
                                   tmp_path / "wind.csv"))
@@ -143,3 +153,43 @@ def test_identified_vertical_aerodynamics_give_the_wind_on_rotorpy(tmp_path):
     assert abs(np.linalg.norm(w) - 6.0) < 0.2 and abs(w[2]) < 0.3
     _, fc0, flagged0 = out["in-plane only"]
     assert fc0 > 0.35 and flagged0 > 0.7
+
+
+def test_identified_model_states_its_error_and_pushes_in_strong_wind_are_seen(identified):
+    """The identified model states its in-plane error relative to the force (3.1 % on these
+    flights); the wind filter takes it, floored at 5 %, as its relative model error. Hovering in
+    8 m/s of steady wind, a 15 % push (0.73 N) for 1.5 s is then flagged within 0.3 s and
+    the flag is down 0.3 s after it, with no other flag, and the wind is unchanged (measured: flagged
+    after 0.00 s, the wind 0.04 m/s off). With the presets' blanket 15 % the filter took the push for a wind
+    change of 2.5 m/s: never flagged while it acted."""
+    from aerowrench.io.offline import sensor_noise_from_log
+    from aerowrench.observer import Observer
+
+    res, model, tmp_path = identified
+    rel = model.report["relative_residual_force"]
+    assert 0.01 < rel < 0.05
+    veh = res.vehicle
+    f = 0.15 * veh.mass * veh.g
+    log = read_table(rp.write_log(rp.fly("hummingbird", 12.0, wind_W=(-5.66, 5.66, 0.0), seed=5,
+                                         pushes=[rp.Push(8.0, 9.5, (-0.94 * f, 0.34 * f, 0.0))]),
+                                  tmp_path / "push8.csv"))
+    t = log.t
+    push = (t >= 8.0) & (t < 9.5)
+    figures = {}
+    for name, wind in (("stated", {}), ("blanket", {"model_rel_force": 0.15})):
+        cfg = ObserverConfig(estimator="hybrid", k_f=5.0, k_m=6.0,
+                             wind={"model": "identified", "method": "force", **wind})
+        obs = Observer(cfg, veh, dt=0.01, sensors=sensor_noise_from_log(log), aero_model=model)
+        if name == "stated":
+            assert obs.wind_estimator.params.model_rel_force == 0.05
+        est = run_observer(log, obs)
+        flag = est["det_contact_flag"].to_numpy().astype(bool)
+        w = est[["est_wind_W_x", "est_wind_W_y", "est_wind_W_z"]].to_numpy()
+        k_on = np.flatnonzero(flag & push)
+        figures[name] = (float(t[k_on[0]] - 8.0) if k_on.size else math.inf,
+                         bool(flag[(t >= 3.0) & (t < 7.9)].any() or flag[t >= 9.8].any()),
+                         float(np.linalg.norm(w[t >= 10.5].mean(0) - w[(t >= 6.0) & (t < 7.9)].mean(0))))
+    print("latency (s), flag outside the push, wind change (m/s):", figures)
+    latency, outside, dw = figures["stated"]
+    assert latency <= 0.3 and not outside and dw < 0.2
+    assert figures["blanket"][0] == math.inf

@@ -40,7 +40,7 @@ tests/estimation/test_wind_filter_kernel.py).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 import numpy as np
@@ -68,6 +68,26 @@ def model_eval(model: EstimatorAeroModel, omega, v_r_B):
     return f, m, P
 
 
+#: the relative force error of a model that states none (the presets' fitted models; fraction)
+MODEL_REL_FORCE_DEFAULT = 0.15
+#: the least relative force error taken from a model's own statement: a fit on steady (calm-air)
+#: flight does not show the unsteady error of gusts and lag (fraction)
+MODEL_REL_FORCE_FLOOR = 0.05
+
+
+def resolve_params(params: WindEstimatorParams, model: EstimatorAeroModel) -> WindEstimatorParams:
+    """``params`` with ``model_rel_force`` set: as given, or from the model's statement
+    (``relative_residual_force`` of its report, at least :data:`MODEL_REL_FORCE_FLOOR`), or
+    :data:`MODEL_REL_FORCE_DEFAULT`."""
+    if params.model_rel_force is not None:
+        return params
+    rep = model.report if isinstance(getattr(model, "report", None), dict) else {}
+    stated = rep.get("relative_residual_force")
+    rel = (max(float(stated), MODEL_REL_FORCE_FLOOR) if stated is not None and math.isfinite(stated)
+           else MODEL_REL_FORCE_DEFAULT)
+    return replace(params, model_rel_force=rel)
+
+
 @dataclass(frozen=True)
 class WindEstimatorParams:
     """Tuning of the online wind estimator (validated).
@@ -79,8 +99,13 @@ class WindEstimatorParams:
         Wind random-walk intensity (m²/s³): how fast the filter lets the wind change.
     sigma_p0 : float
         Initial wind uncertainty (m/s, 1-sigma per axis).
-    model_rel_force : float
-        Relative error of the aerodynamic force model (fraction of the predicted force).
+    model_rel_force : float or None
+        Relative error of the aerodynamic force model (fraction of the predicted force, 1-sigma),
+        in the filter's force noise and the contact test. None (default): the figure the model
+        states, ``relative_residual_force`` of its report (an identified vehicle file's ``[aero]``
+        table: the fit's in-plane residual relative to the in-plane force), but at least
+        :data:`MODEL_REL_FORCE_FLOOR` (what a steady fit cannot show: gusts, lag); a model that
+        states none (the presets' fitted models), :data:`MODEL_REL_FORCE_DEFAULT`.
     power_model_W : float
         Power model error per rotor (W, 1-sigma), added to the sensor noise.
     false_alarm_rate : float
@@ -181,7 +206,7 @@ class WindEstimatorParams:
     method: str = "fusion"
     q_wind: float = 2.0
     sigma_p0: float = 3.0
-    model_rel_force: float = 0.15
+    model_rel_force: float | None = None
     power_model_W: float = 0.5
     false_alarm_rate: float = 1.0 / 3600.0
     mlp_tau: float = 0.3
@@ -215,7 +240,11 @@ class WindEstimatorParams:
         if self.method not in WIND_METHODS:
             raise ParameterError("wind.method", f"unknown method {self.method!r}; known: "
                                  f"{', '.join(WIND_METHODS)}")
-        for f in ("q_wind", "sigma_p0", "model_rel_force", "power_model_W", "false_alarm_rate", "mlp_tau",
+        if self.model_rel_force is not None and not (math.isfinite(self.model_rel_force)
+                                                     and self.model_rel_force > 0):
+            raise ParameterError("wind.model_rel_force", f"must be finite and > 0 (or unset: the model's "
+                                 f"figure), got {self.model_rel_force!r}")
+        for f in ("q_wind", "sigma_p0", "power_model_W", "false_alarm_rate", "mlp_tau",
                   "q_contact_factor", "arm_time", "power_window", "min_contact_force", "min_contact_torque",
                   "release_fraction", "reacquire_time", "restore_wind_lookback", "adapt_sigma0",
                   "adapt_sigma0_drag", "adapt_q", "adapt_q_drag", "adapt_bound", "adapt_bound_drag",
@@ -298,7 +327,7 @@ class WindEstimator:
                  params: WindEstimatorParams | None = None, dt: float = 0.01):
         self.model = model
         self.vehicle = vehicle
-        self.params = params or WindEstimatorParams()
+        self.params = resolve_params(params or WindEstimatorParams(), model)
         self.dt = dt
         if model.n_rotors != vehicle.n_rotors:
             raise ParameterError("aero_model", f"has {model.n_rotors} rotors, vehicle {vehicle.n_rotors}")

@@ -163,7 +163,9 @@ NOTES: dict[tuple[str, str], str] = {
     ("WindSpec", "seed"): "combined with `[sim].seed` for the draws of this wind",
     ("WindEstimationSpec", "method"): "wind estimator: from motor power, from the force estimate, the "
         "airspeed MLP, or the fusion EKF",
-    ("WindEstimationSpec", "model_rel_force"): "relative error of the model's force, for the filter's noise",
+    ("WindEstimationSpec", "model_rel_force"): "relative error of the model's force, for the filter's noise "
+                                               "and the contact test (unset: the model's stated figure, at "
+                                               "least 0.05; 0.15 for a model that states none)",
     ("WindEstimationSpec", "power_test"): "also flag contact from the power innovation (off: it fires on "
         "gusts)",
     ("ForceSpec", "type"): "selects this disturbance",

@@ -242,7 +242,8 @@ class WindEstimationSpec(_M):
     model: str | None = Field(None, description="aero model file (.npz from fit-aero); default "
                               "aerowrench/aero/models/<vehicle preset>.aero.npz of the package")
     q_wind: float = Field(2.0, gt=0, description="m²/s³")
-    model_rel_force: float = Field(0.15, gt=0)
+    model_rel_force: float | None = Field(None, gt=0, description="default: the model's stated figure, "
+                                          "else 0.15")
     power_test: bool = False
     adapt: bool = Field(False, description="online adaptation of the model's force-balance and power "
                         "gains in contact-free flight")

@@ -980,6 +980,9 @@ def _fit_drag(log: MeasurementLog, acc, m: float, v_fwd_min: float, min_fwd_time
     pred = np.stack([X[: fit.sum()] @ b, X[fit.sum():] @ b], axis=1)
     # per axis: the norm of the two axes' medians over sqrt(2)
     out["residual_xy_N"] = _binned_rms(vh[fit], acc[fit, :2] - pred) * m / math.sqrt(2.0)
+    # ... and relative to the in-plane force the fit explains (the same bins)
+    f_xy = _binned_rms(vh[fit], pred) * m
+    out["relative_residual_xy"] = out["residual_xy_N"] * math.sqrt(2.0) / f_xy if f_xy > 0 else math.inf
     _speed_report(report, vh[fit], acc[fit, :2], pred)
     return out, (f"identified from {t_fwd:.2f} s of forward flight: d_x = {out['d_x']:.4g} ± "
                  f"{out['d_x_ci']:.2g}, "
@@ -1236,6 +1239,9 @@ def aero_table(result: IdentificationResult, rho: float = 1.225) -> dict | None:
             # to its variance
             "residual_force_N": [float(d.get("residual_xy_N", 0.0))] * 2
                                 + [float(d.get("residual_z_N", 0.0))],
+            # ... and in the plane, relative to the force (the wind filter's relative model error)
+            **({"relative_residual_force": float(d["relative_residual_xy"])}
+               if math.isfinite(d.get("relative_residual_xy", math.inf)) else {}),
             "source": "identified from calm-air flight (airspeed = ground velocity)"}
 
 
@@ -1318,6 +1324,12 @@ class VehicleFile:
                 raise ParameterError("aero.residual_force_N", "must be 3 finite numbers >= 0 (N, body x, y, "
                                      f"z), got {r!r}")
             report["residual_force_N"] = [float(x) for x in r]
+        if "relative_residual_force" in a:
+            r = a["relative_residual_force"]
+            if isinstance(r, bool) or not isinstance(r, int | float) or not (math.isfinite(r) and r >= 0):
+                raise ParameterError("aero.relative_residual_force",
+                                     f"must be a finite number >= 0, got {r!r}")
+            report["relative_residual_force"] = float(r)
         miss = [k for k in need if k not in a]
         if miss:
             raise ParameterError("aero", f"missing {', '.join(miss)}")
