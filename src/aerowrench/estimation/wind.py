@@ -39,6 +39,7 @@ tests/estimation/test_wind_filter_kernel.py).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
@@ -66,6 +67,12 @@ def model_eval(model: EstimatorAeroModel, omega, v_r_B):
               np.ascontiguousarray(model.rotor_positions, float), model.d_xy, model.d_z, model.cd_area,
               model.k_inflow, model.eta, model.p_idle, INFLOW_NEWTON, f, m, P, None)
     return f, m, P
+
+
+@functools.lru_cache(maxsize=256)
+def _chi2_isf(p: float, dof: float) -> float:
+    """``scipy.stats.chi2.isf(p, dof)``, once per arguments (each observer of a sweep asks again)."""
+    return float(stats.chi2.isf(p, dof))
 
 
 #: the relative force error of a model that states none (the presets' fitted models; fraction)
@@ -344,10 +351,10 @@ class WindEstimator:
         m = vehicle.mass
         sig_om_T = 2 * vehicle.k_f * vehicle.hover_omega * s["omega"] * math.sqrt(vehicle.n_rotors)
         self.sig_f = np.array([m * s["acc"], m * s["acc"], math.hypot(m * s["acc"], sig_om_T)]) + 0.005
-        self.gate = float(stats.chi2.isf(self.params.false_alarm_rate * dt, 3))
+        self.gate = _chi2_isf(self.params.false_alarm_rate * dt, 3)
         # power consistency: an exponential average (τ) of the power NIS; ~2τ/dt samples' worth
         N = 2.0 * self.params.power_window / dt
-        self.power_gate = float(stats.chi2.isf(self.params.false_alarm_rate * dt, N * vehicle.n_rotors) / N)
+        self.power_gate = _chi2_isf(self.params.false_alarm_rate * dt, N * vehicle.n_rotors) / N
         self.rpos = np.ascontiguousarray(model.rotor_positions, float)
         self._sensors = sensors
         n = vehicle.n_rotors
