@@ -984,7 +984,8 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "saturation_disarms", "adapt_q", "adapt_q_drag", "adapt_bound", "adapt_bound_drag",
                "adapt_vertical_window", "adapt_vertical_sigma", "adapt_drag_airspeed",
                "adapt_max_airspeed", "release_floor_m2", "release_torque_veto2", "release_on_drop",
-               "restore_wind_onset", "restore_wind_lookback")
+               "restore_wind_onset", "restore_wind_lookback",
+               "release_torque_keep2", "release_torque_force_keep2")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
@@ -1399,6 +1400,16 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     # a vertical gust may hide the force's drop: then the horizontal force and the
                     # torque both dropped, with no rotor at a limit over the window (its transients
                     # move the torque estimate while a contact lasts)
+                    release = True
+                    for j in range(M):
+                        if HIST[j, 13] > 0.5:
+                            release = False
+                            break
+                if (not release and c2 > fp[48] and n2 <= fp[67] * c2 and cm2 > fp[62]
+                        and dm2 <= fp[66] * cm2):
+                    # the contact's torque, clear of the model's error, dropped by release_torque_drop
+                    # and the contact estimate fell to release_torque_force_keep of the contact's (a
+                    # gust keeps the force from the full drop), with no rotor at a limit over the window
                     release = True
                     for j in range(M):
                         if HIST[j, 13] > 0.5:

@@ -732,6 +732,10 @@ class Observer:
             self._release_floor_m2 = wp.min_contact_torque**2
             self._release_keep2 = (1.0 - wp.release_fraction) ** 2
             self._release_veto2 = wp.release_torque_veto**2
+            # the torque-led release: the torque's share left at most this (squared); 0: off
+            self._release_torque_keep2 = ((1.0 - wp.release_torque_drop) ** 2
+                                          if wp.release_torque_drop > 0 else -1.0)
+            self._release_torque_fkeep2 = wp.release_torque_force_keep**2
             # the wind restored at a flag's rise: this many samples back (within the release window)
             self._restore_n = min(self._release_n, max(1, round(wp.restore_wind_lookback / self.dt)))
         self._needs = ESTIMATOR_CHANNELS[config.estimator]
@@ -946,7 +950,9 @@ class Observer:
         inflow) moves the vertical aerodynamic force by up to a newton within a second, and may hide
         the drop: then the horizontal force and the torque having both dropped so, with no rotor at
         a limit over the window (its transients move the torque estimate while a contact lasts),
-        release too."""
+        release too; and so does a torque above ``release_torque_veto`` that dropped by
+        ``release_torque_drop`` while the contact estimate fell to ``release_torque_force_keep`` of
+        the contact's (a gust kept the force from the full drop)."""
         n = self._release_n
         history = (history + (sample,))[-(n + 1):]
         if flagged_run <= n:  # flagged throughout the window (n + 1 samples), not a flicker
@@ -965,8 +971,17 @@ class Observer:
             cm2 = float(cm_old @ cm_old)
             dm = m_ext - m_old + cm_old
             return history, not (cm2 > self._release_veto2 and float(dm @ dm) > self._release_keep2 * cm2)
-        return history, (dropped(f_ext[:2], f_old[:2], c_old[:2], self._release_floor2)
-                         and dropped(m_ext, m_old, cm_old, self._release_floor_m2)
+        if (dropped(f_ext[:2], f_old[:2], c_old[:2], self._release_floor2)
+                and dropped(m_ext, m_old, cm_old, self._release_floor_m2)
+                and not any(h[4] for h in history)):
+            return history, True
+        # the contact's torque, clear of the model's error, dropped by release_torque_drop and the
+        # contact estimate fell to release_torque_force_keep (a gust keeps the force from the full
+        # drop), no rotor at a limit
+        cm2, dm = float(cm_old @ cm_old), m_ext - m_old + cm_old
+        return history, (c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_torque_fkeep2 * c2
+                         and cm2 > self._release_veto2
+                         and float(dm @ dm) <= self._release_torque_keep2 * cm2
                          and not any(h[4] for h in history))
 
     def _domain(self, omega, held: Measurement | None, wind_W) -> tuple[bool, bool]:
@@ -1067,7 +1082,9 @@ class Observer:
                       adapt_max_airspeed=wp.adapt_max_airspeed)
             fp.update(release_torque_veto2=self._release_veto2, release_on_drop=float(wp.release_on_drop),
                       restore_wind_onset=float(wp.restore_wind_onset),
-                      restore_wind_lookback=float(self._restore_n))
+                      restore_wind_lookback=float(self._restore_n),
+                      release_torque_keep2=self._release_torque_keep2,
+                      release_torque_force_keep2=self._release_torque_fkeep2)
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 

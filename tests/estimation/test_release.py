@@ -74,9 +74,27 @@ def test_a_flag_that_drops_by_itself_reacquires_the_wind():
     assert _run("mismatch_contact_1n", 1005, release_on_drop=False)["contact_false_stretches"] == 3
 
 
+def test_a_torque_drop_releases_when_a_gust_keeps_the_force_up():
+    """``mismatch_contact_1n``, run seed 1018 (about 8 m/s): as the second 1 N off-centre contact ends
+    (t = 17 s) a gust moves the aerodynamic force, so over the release window what is left of the
+    contact force stays above half of it (vertically too, so the horizontal test does not fire
+    either), while the contact's torque (0.16 N·m) drops clean and the contact estimate falls below
+    0.9 of the contact's. With the torque-led test the releases are 0.59, 0.16, 0.16 s (measured),
+    against 0.59, 1.59, 0.33 s without; no false stretch either way."""
+    m = _run("mismatch_contact_1n", 1018)
+    assert m["contact_release_times_s"] == pytest.approx([0.59, 0.16, 0.16], abs=0.03)
+    assert not m["contact_latched"] and m["contact_false_stretches"] == 0
+    off = _run("mismatch_contact_1n", 1018, release_torque_drop=0.0)
+    assert off["contact_release_times_s"][1] == pytest.approx(1.59, abs=0.05)
+
+
 @pytest.mark.parametrize(("field", "value"), [("release_torque_veto", 0.0), ("release_torque_veto", math.nan),
                                               ("restore_wind_lookback", 0.0),
-                                              ("restore_wind_lookback", math.inf)])
+                                              ("restore_wind_lookback", math.inf),
+                                              ("release_torque_drop", -0.1), ("release_torque_drop", 1.0),
+                                              ("release_torque_drop", math.nan),
+                                              ("release_torque_force_keep", 0.0),
+                                              ("release_torque_force_keep", 1.5)])
 def test_release_settings_are_validated(field, value):
     from aerowrench.errors import ParameterError
     from aerowrench.estimation.wind import WindEstimatorParams

@@ -155,6 +155,17 @@ class WindEstimatorParams:
         The release rule's torque check (N·m): a force drop does not release while the contact
         torque estimated at the window's start exceeded this and has not dropped by
         ``release_fraction`` too (a gust moved the force; the contact still holds). inf: no check.
+    release_torque_drop : float
+        The release rule's torque-led test (fraction, 0 to < 1; 0: off): a contact whose torque at the
+        window's start exceeded ``release_torque_veto`` is also taken as ended when that torque has
+        dropped by at least this fraction over the window while the contact estimate fell to at most
+        ``release_torque_force_keep`` of the contact force estimated then, with no rotor at a limit:
+        a gust as a contact ends may keep the force from the full drop, but hardly moves the torque.
+    release_torque_force_keep : float
+        That test's force condition (fraction, > 0 and <= 1): the contact estimate's share of the
+        window start's contact force left at most this. A steady push keeps it near 1 while an inertia
+        error's phantom torque rises and falls (measured: 0.8 and 0.9 both keep a 2 N push on a 10 %
+        heavier vehicle flagged; 0.9 released more of the latched contacts).
     release_on_drop : bool
         A flag that was up throughout the release window and drops with the detectors armed ends
         the contact as a release does (re-acquisition, estimate restarted): without it the held wind
@@ -226,6 +237,8 @@ class WindEstimatorParams:
     model_residual_force: float | None = None
     release_fraction: float = 0.5
     release_torque_veto: float = 0.04
+    release_torque_drop: float = 0.5
+    release_torque_force_keep: float = 0.9
     release_on_drop: bool = True
     restore_wind_onset: bool = True
     restore_wind_lookback: float = 0.1
@@ -267,6 +280,12 @@ class WindEstimatorParams:
                                  f"{self.release_torque_veto!r}")
         if not (self.adapt_max_airspeed > 0):  # inf: no limit
             raise ParameterError("wind.adapt_max_airspeed", f"must be > 0, got {self.adapt_max_airspeed!r}")
+        if not (0.0 <= self.release_torque_drop < 1.0):
+            raise ParameterError("wind.release_torque_drop", f"must be in [0, 1) (0: off), got "
+                                 f"{self.release_torque_drop!r}")
+        if not (0.0 < self.release_torque_force_keep <= 1.0):
+            raise ParameterError("wind.release_torque_force_keep", f"must be in (0, 1], got "
+                                 f"{self.release_torque_force_keep!r}")
         if self.release_fraction >= 1.0:
             raise ParameterError("wind.release_fraction", f"must be < 1, got {self.release_fraction!r}")
 
