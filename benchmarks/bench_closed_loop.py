@@ -18,7 +18,8 @@ median of ``--repeat`` runs, in CPU and wall time:
 - the same flight on the Python path (the readable reference), and the speed-up;
 - RotorPy (optional extra) flying its ``hummingbird`` (0.5 kg) on the same flight (same push and
   wind, its SE(3) controller, its defaults: ``solve_ivp`` per 10 ms step) in this process, and
-  aerowrench's speed against it per simulated second;
+  aerowrench's speed against it per simulated second; then both run alternately (at least 5
+  pairs) and the median of the pairs' ratios, which the machine's other work weighs on alike;
 - a batch: ``--batch`` vehicles (different seeds, pushes and masses) in one
   :func:`aerowrench.sim.compiled.simulate_batch` call on every core: vehicle-physics-steps per
   second, kernel alone and whole call (median of ``--repeat`` calls, and the best);
@@ -232,11 +233,16 @@ def bench_compiled(duration: float, repeat: int) -> dict:
     from aerowrench.vehicle import SEED
 
     out = {}
-    for wind in (False, True):
-        kw = _flight(SEED, duration, wind)
+    flights = {wind: _flight(SEED, duration, wind) for wind in (False, True)}
+    # the compiled runs first, both flights, then the Python path: measured after a heavy Python
+    # workload in the same process, the compiled runs came out up to 40 % slower for a while
+    compiled_runs = {}
+    for wind, kw in flights.items():
         short = dict(kw, config=dataclasses.replace(kw["config"], duration=1.0))
         simulate(**short, compiled=True)  # compile (or load the cache)
-        runs = [_timed(lambda kw=kw: simulate(**kw, compiled=True)) for _ in range(repeat)]
+        compiled_runs[wind] = [_timed(lambda kw=kw: simulate(**kw, compiled=True)) for _ in range(repeat)]
+    for wind, kw in flights.items():
+        runs = compiled_runs[wind]
         r = runs[-1][0]
         py = [_timed(lambda kw=kw: simulate(**kw)) for _ in range(repeat)]
         dev = np.linalg.norm(r.log[[f"true_p_W_{c}" for c in "xyz"]].to_numpy()
@@ -286,6 +292,35 @@ def bench_rotorpy(duration: float, repeat: int) -> dict | None:
             "max_position_error_m": float(np.abs(log[[f"meas_p_W_{c}" for c in "xyz"]].to_numpy()
                                                  - np.array([0.0, 0.0, 1.0])).max()),
         }
+    return out
+
+
+def bench_pairs(duration: float, rotorpy_duration: float, pairs: int) -> dict | None:
+    """aerowrench compiled and RotorPy on the same flight, run alternately ``pairs`` times (wind
+    estimation off and on): the ratio of each pair's CPU per simulated second, so that what else
+    runs on the machine weighs on both alike. None without RotorPy."""
+    try:
+        from aerowrench.plant.rotorpy import Push, fly, rotorpy_params
+        rotorpy_params("hummingbird")
+    except Exception:  # the optional extra is not installed
+        return None
+    from aerowrench.sim.harness import simulate
+    from aerowrench.vehicle import SEED
+
+    m = float(rotorpy_params("hummingbird")["mass"])
+    push = [Push(min(1.0, rotorpy_duration / 4), rotorpy_duration / 2, (PUSH_FRACTION * m * 9.81, 0.0, 0.0))]
+    out = {}
+    for wind in (False, True):
+        kw = _flight(SEED, duration, wind)
+        w = (-3.0, 0.0, 0.0) if wind else (0.0, 0.0, 0.0)
+        ratios = []
+        for _ in range(pairs):
+            aw = _timed(lambda kw=kw: simulate(**kw, compiled=True))[2] / duration
+            rp = _timed(lambda w=w: fly("hummingbird", rotorpy_duration, pushes=push, wind_W=w))[2]
+            rp /= rotorpy_duration
+            ratios.append(rp / aw)
+        out["wind" if wind else "calm"] = {"ratios": ratios, "median_ratio": statistics.median(ratios),
+                                           "min_ratio": min(ratios), "max_ratio": max(ratios)}
     return out
 
 
@@ -384,6 +419,11 @@ def print_table(res: dict) -> None:
                 (f"aerowrench compiled vs RotorPy, {label} (CPU)",
                  f"{ratio:.0f}x faster  {met(ratio, AIM_ROTORPY_RATIO)}"),
             ]
+        pr = (res.get("pairs") or {}).get(key)
+        if pr is not None:
+            rows.append((f"the same, {len(pr['ratios'])} alternating pairs: median (range)",
+                         f"{pr['median_ratio']:.0f}x ({pr['min_ratio']:.0f}-{pr['max_ratio']:.0f}x)  "
+                         f"{met(pr['median_ratio'], AIM_ROTORPY_RATIO)}"))
     if batch is not None:
         head = f"batch, {batch['vehicles']} vehicles × {batch['duration_s']:g} s, {batch['threads']} threads"
         rows += [
@@ -434,10 +474,12 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     if a.duration <= 1.0 or a.repeat < 1:
         ap.error("--duration must be > 1 s and --repeat >= 1")
+    compiled_res = bench_compiled(a.duration, a.repeat)  # first: see bench_compiled
     res = bench(a.duration, a.repeat)
-    res["compiled"] = bench_compiled(a.duration, a.repeat)
+    res["compiled"] = compiled_res
     res["rotorpy"] = None if a.no_rotorpy else bench_rotorpy(a.rotorpy_duration, a.repeat)
     res["rotorpy_duration_s"] = a.rotorpy_duration
+    res["pairs"] = None if a.no_rotorpy else bench_pairs(a.duration, a.rotorpy_duration, max(a.repeat, 5))
     res["batch"] = bench_batch(a.batch, a.batch_duration, a.repeat) if a.batch > 0 else None
     print_table(res)
     if a.out is not None:
