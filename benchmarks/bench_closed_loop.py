@@ -268,8 +268,9 @@ def bench_compiled(duration: float, repeat: int) -> dict:
     return out
 
 
-def bench_rotorpy(duration: float, repeat: int) -> dict | None:
-    """RotorPy's hummingbird on the same flight (its defaults), wind off and on; None without RotorPy."""
+def _rotorpy_flight(duration: float):
+    """``flight(wind, seconds=duration)``: RotorPy's hummingbird on the benchmark flight (its
+    defaults; the push and, with ``wind``, the 3 m/s wind of :func:`_flight`); None without RotorPy."""
     try:
         from aerowrench.plant.rotorpy import Push, fly, rotorpy_params
         rotorpy_params("hummingbird")
@@ -277,12 +278,23 @@ def bench_rotorpy(duration: float, repeat: int) -> dict | None:
         return None
     m = float(rotorpy_params("hummingbird")["mass"])
     push = [Push(min(1.0, duration / 4), duration / 2, (PUSH_FRACTION * m * 9.81, 0.0, 0.0))]
+
+    def flight(wind: bool, seconds: float = duration):
+        w = (-3.0, 0.0, 0.0) if wind else (0.0, 0.0, 0.0)  # ConstantWind(3.0, 0.0): from the north
+        return fly("hummingbird", seconds, pushes=push if seconds == duration else (), wind_W=w)
+
+    return flight
+
+
+def bench_rotorpy(duration: float, repeat: int) -> dict | None:
+    """RotorPy's hummingbird on the same flight (its defaults), wind off and on; None without RotorPy."""
+    flight = _rotorpy_flight(duration)
+    if flight is None:
+        return None
     out = {}
     for wind in (False, True):
-        w = (-3.0, 0.0, 0.0) if wind else (0.0, 0.0, 0.0)  # ConstantWind(3.0, 0.0): from the north
-        fly("hummingbird", 0.5, pushes=(), wind_W=w)  # imports and first calls
-        runs = [_timed(lambda w=w: fly("hummingbird", duration, pushes=push, wind_W=w))
-                for _ in range(repeat)]
+        flight(wind, 0.5)  # imports and first calls
+        runs = [_timed(lambda wind=wind: flight(wind)) for _ in range(repeat)]
         log = runs[-1][0]
         out["wind" if wind else "calm"] = {
             "wall_s": [x[1] for x in runs], "cpu_s": [x[2] for x in runs],
@@ -299,25 +311,19 @@ def bench_pairs(duration: float, rotorpy_duration: float, pairs: int) -> dict | 
     """aerowrench compiled and RotorPy on the same flight, run alternately ``pairs`` times (wind
     estimation off and on): the ratio of each pair's CPU per simulated second, so that what else
     runs on the machine weighs on both alike. None without RotorPy."""
-    try:
-        from aerowrench.plant.rotorpy import Push, fly, rotorpy_params
-        rotorpy_params("hummingbird")
-    except Exception:  # the optional extra is not installed
+    flight = _rotorpy_flight(rotorpy_duration)
+    if flight is None:
         return None
     from aerowrench.sim.harness import simulate
     from aerowrench.vehicle import SEED
 
-    m = float(rotorpy_params("hummingbird")["mass"])
-    push = [Push(min(1.0, rotorpy_duration / 4), rotorpy_duration / 2, (PUSH_FRACTION * m * 9.81, 0.0, 0.0))]
     out = {}
     for wind in (False, True):
         kw = _flight(SEED, duration, wind)
-        w = (-3.0, 0.0, 0.0) if wind else (0.0, 0.0, 0.0)
         ratios = []
         for _ in range(pairs):
             aw = _timed(lambda kw=kw: simulate(**kw, compiled=True))[2] / duration
-            rp = _timed(lambda w=w: fly("hummingbird", rotorpy_duration, pushes=push, wind_W=w))[2]
-            rp /= rotorpy_duration
+            rp = _timed(lambda wind=wind: flight(wind))[2] / rotorpy_duration
             ratios.append(rp / aw)
         out["wind" if wind else "calm"] = {"ratios": ratios, "median_ratio": statistics.median(ratios),
                                            "min_ratio": min(ratios), "max_ratio": max(ratios)}

@@ -1034,6 +1034,21 @@ def _obs_check(ch, v, t, last_has, last_t, last_val, fp):
     return False
 
 
+@nb.njit(cache=True, inline="always")
+def _obs_contact_ended(S, WP, t, fp):
+    """A flagged contact has ended (released, or its flag dropped): the contact estimate restarts
+    from zero and the wind filter re-acquires from the force for ``reacquire_time`` (the wind's
+    uncertainty reset to ``sigma_p0``; the learnt model's kept)."""
+    S[43] = t + fp[50]
+    for i in range(6):
+        S[i] = 0.0
+    for i in range(3):
+        for j in range(WP.shape[0]):
+            WP[i, j] = 0.0
+            WP[j, i] = 0.0
+        WP[i, i] = fp[51] * fp[51]
+
+
 @nb.njit(cache=True)
 def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, method, power_test,
                  needs, needs_all, fp, J, A, info, var0, sig_f, rpos, nit, S, WX, WP,
@@ -1395,36 +1410,23 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     # but not while the contact's torque, clear of the model's error, stays: a gust
                     # moved the force
                     release = False
-                if (not release and c2h > fp[48] and d2h <= fp[49] * c2h and cm2 > fp[61]
-                        and dm2 <= fp[49] * cm2):
+                if not release:
                     # a vertical gust may hide the force's drop: then the horizontal force and the
-                    # torque both dropped, with no rotor at a limit over the window (its transients
+                    # torque both dropped; or the contact's torque, clear of the model's error,
+                    # dropped by release_torque_drop and the contact estimate fell to
+                    # release_torque_force_keep of the contact's (a gust keeps the force from the
+                    # full drop). Either with no rotor at a limit over the window (its transients
                     # move the torque estimate while a contact lasts)
-                    release = True
-                    for j in range(M):
-                        if HIST[j, 13] > 0.5:
-                            release = False
-                            break
-                if (not release and c2 > fp[48] and n2 <= fp[67] * c2 and cm2 > fp[62]
-                        and dm2 <= fp[66] * cm2):
-                    # the contact's torque, clear of the model's error, dropped by release_torque_drop
-                    # and the contact estimate fell to release_torque_force_keep of the contact's (a
-                    # gust keeps the force from the full drop), with no rotor at a limit over the window
-                    release = True
-                    for j in range(M):
-                        if HIST[j, 13] > 0.5:
-                            release = False
-                            break
+                    gust_hid = c2h > fp[48] and d2h <= fp[49] * c2h and cm2 > fp[61] and dm2 <= fp[49] * cm2
+                    torque_led = c2 > fp[48] and n2 <= fp[67] * c2 and cm2 > fp[62] and dm2 <= fp[66] * cm2
+                    if gust_hid or torque_led:
+                        release = True
+                        for j in range(M):
+                            if HIST[j, 13] > 0.5:
+                                release = False
+                                break
                 if release:
-                    # the contact has ended: its estimate restarts from zero, the wind re-acquires
-                    S[43] = t + fp[50]
-                    for i in range(6):
-                        S[i] = 0.0
-                    for i in range(3):
-                        for j in range(WP.shape[0]):
-                            WP[i, j] = 0.0
-                            WP[j, i] = 0.0
-                        WP[i, i] = fp[51] * fp[51]
+                    _obs_contact_ended(S, WP, t, fp)
         armed = ((not has_aero or t - t0 >= fp[24]) and usable and not coasting and t >= S[34]
                  and t >= S[43])
         for i in range(3):
@@ -1501,14 +1503,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     if HIST[j, 6] < 0.5:
                         dropped = False
             if dropped:
-                S[43] = t + fp[50]
-                for i in range(6):
-                    S[i] = 0.0
-                for i in range(3):
-                    for j in range(WP.shape[0]):
-                        WP[i, j] = 0.0
-                        WP[j, i] = 0.0
-                    WP[i, i] = fp[51] * fp[51]
+                _obs_contact_ended(S, WP, t, fp)
             # a flag rises, down throughout the window before: the wind goes back to its value
             # restore_wind_lookback before (what the filter learnt from the contact's first samples is
             # undone); the contact estimate follows at the next wind update (restore_pending)
