@@ -650,6 +650,17 @@ def _spd_quad(S, lo, nn, y, A, piv, b):
     return s
 
 
+@nb.njit(cache=True, inline="always")
+def _matmul_into(A, B, m, p, q, out):
+    """``out[:m, :q] = A[:m, :p] @ B[:p, :q]`` (the filter's small products, summed in index order)."""
+    for i in range(m):
+        for j in range(q):
+            s = 0.0
+            for k in range(p):
+                s += A[i, k] * B[k, j]
+            out[i, j] = s
+
+
 @nb.njit(cache=True)
 def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f, gate_f,
                   k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
@@ -795,12 +806,7 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
         Rn[3 + i] = sig_p[i] ** 2
     # the innovation covariance of every measurement, H P Hᵀ + R, once (HP = H P)
     HP = Wk[o_hp:o_hp + M]
-    for i in range(M):
-        for j in range(nx):
-            s = 0.0
-            for k in range(nx):
-                s += H[i, k] * Pc[k, j]
-            HP[i, j] = s
+    _matmul_into(H, Pc, M, nx, nx, HP)
     Sa = Wk[o_s:o_s + M]
     for i in range(M):
         for j in range(i + 1):
@@ -890,12 +896,7 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
                         ra = sel[a]
                         s -= KT[a, i] * (H[ra, j] if ra < M else (1.0 if j == 6 else 0.0))
                     IKH[i, j] = s
-            for i in range(nx):
-                for j in range(nx):
-                    s = 0.0
-                    for k in range(nx):
-                        s += IKH[i, k] * Pc[k, j]
-                    T1[i, j] = s
+            _matmul_into(IKH, Pc, nx, nx, nx, T1)
             for i in range(nx):
                 for j in range(nx):
                     s = 0.0

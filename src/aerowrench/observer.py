@@ -1098,6 +1098,19 @@ class Observer:
                 "info": np.ascontiguousarray(dm.chi2_info, float), "var0": np.asarray(dm.var0, float),
                 "sig_f": sig_f, "rpos": np.ascontiguousarray(rpos, float), "nit": INFLOW_NEWTON}
 
+    def _add_counts(self, counts) -> None:
+        """Add the compiled observer's ``counts`` (12,) (:func:`aerowrench.kernels.observer_run`:
+        dropped per channel and clock, coasted, invalid, saturated, model-invalid samples)."""
+        from .kernels import OBS_CHANNELS
+
+        for i, ch in enumerate(OBS_CHANNELS):
+            self.dropped[ch] += int(counts[i])
+        self.dropped["time"] += int(counts[7])
+        self.coasted_samples += int(counts[8])
+        self.invalid_samples += int(counts[9])
+        self.saturated_samples += int(counts[10])
+        self.model_invalid_samples += int(counts[11])
+
     def _kernel_state(self) -> dict:
         """The compiled chain's state, fresh after :meth:`reset` (kept between :meth:`run` calls)."""
         from .kernels import OBS_STATE, OBS_STATE_SIZE
@@ -1157,7 +1170,7 @@ class Observer:
                 raise ParameterError(f"Observer.run.{k}", f"expected shape {shape}, got {got}")
         if not compiled or self.compiled_reason is not None:
             return self._run_steps(a, N)
-        from .kernels import OBS_CHANNELS, OBS_OUT, OBS_OUT_SIZE, observer_run
+        from .kernels import OBS_OUT, OBS_OUT_SIZE, observer_run
 
         kc, ks = self._kernel_config(), self._kernel_state()
         has_pw = a["power"] is not None
@@ -1168,13 +1181,7 @@ class Observer:
                      kc["method"], kc["power_test"], kc["needs"], kc["needs_all"], kc["fp"], kc["J"], kc["A"],
                      kc["info"], kc["var0"], kc["sig_f"], kc["rpos"], kc["nit"], ks["S"], ks["WX"], ks["WP"],
                      ks["last_has"], ks["last_t"], ks["last_val"], ks["HIST"], counts, out)
-        for i, ch in enumerate(OBS_CHANNELS):
-            self.dropped[ch] += int(counts[i])
-        self.dropped["time"] += int(counts[7])
-        self.coasted_samples += int(counts[8])
-        self.invalid_samples += int(counts[9])
-        self.saturated_samples += int(counts[10])
-        self.model_invalid_samples += int(counts[11])
+        self._add_counts(counts)
         dm, res = self._det, {}
         vec = ("f_ext_W", "m_ext_B", "wind_W", "f_aero_W", "m_aero_B", "f_contact_W", "m_contact_B")
         for base in vec:

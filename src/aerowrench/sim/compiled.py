@@ -868,7 +868,7 @@ def _observer_config(ocfg, sensors):
 
 def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     """The :class:`~aerowrench.sim.harness.SimResult` of vehicle ``b`` of a kernel call."""
-    from ..kernels import OBS_CHANNELS, OBS_OUT
+    from ..kernels import OBS_OUT
     from . import schema
     from .harness import SimResult
     from .metrics import compute_metrics
@@ -916,14 +916,7 @@ def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     columns.update(zip(lay.bool_names, BB, strict=True))
     log = schema.frame_from_blocks(lay.index, FB, lay.float_at, BB, lay.bool_at)
     # the observer's counts and state, as Observer.run keeps them
-    counts = a["COUNTS"][b]
-    for i, ch in enumerate(OBS_CHANNELS):
-        observer.dropped[ch] += int(counts[i])
-    observer.dropped["time"] += int(counts[7])
-    observer.coasted_samples += int(counts[8])
-    observer.invalid_samples += int(counts[9])
-    observer.saturated_samples += int(counts[10])
-    observer.model_invalid_samples += int(counts[11])
+    observer._add_counts(a["COUNTS"][b])
     ks = observer._kernel_state()
     for name, key in (("S", "OS"), ("WX", "WX"), ("WP", "WP"), ("last_has", "LH"), ("last_t", "LT"),
                       ("last_val", "LV"), ("HIST", "HIST")):
