@@ -3,7 +3,7 @@
 Usage::
 
     python benchmarks/bench_closed_loop.py [--out FILE.json] [--duration 20] [--repeat 3]
-                                           [--batch 1000] [--batch-duration 2]
+                                           [--batch 1000] [--batch-duration 2 10]
                                            [--rotorpy-duration 10] [--no-rotorpy]
 
 The flight: the seed preset (0.5 kg) hovering at 1 m, pushed at the CoM by 25 % of its weight
@@ -22,7 +22,10 @@ median of ``--repeat`` runs, in CPU and wall time:
   pairs) and the median of the pairs' ratios, which the machine's other work weighs on alike;
 - a batch: ``--batch`` vehicles (different seeds, pushes and masses) in one
   :func:`aerowrench.sim.compiled.simulate_batch` call on every core: vehicle-physics-steps per
-  second, kernel alone and whole call (median of ``--repeat`` calls, and the best);
+  second, kernel alone and whole call (median of ``--repeat`` calls, and the best), for each of
+  the ``--batch-duration`` flight lengths. Each vehicle also costs a fixed amount of work outside
+  the kernel (its inputs sampled, its observer made, its log and metrics): short flights show it,
+  the table gives it per vehicle (from the whole call's CPU time at the two lengths);
 - the Python path's parts (each estimator's ``update``, the sensor model, the controller, the
   detectors, the observer step, the plant), one call each (timeit).
 
@@ -387,6 +390,17 @@ def bench_batch(n_vehicles: int, duration: float, repeat: int = 1) -> dict:
             "steps_per_s_wall_best": steps / min(c[0] for c in calls), "steps_per_s_cpu": steps / cpu}
 
 
+def batch_fixed_cost(batches: list) -> tuple[float, float] | None:
+    """CPU seconds per vehicle ``(fixed, per simulated second)``: the line through the whole calls'
+    CPU per vehicle at the shortest and longest flights; None with fewer than two lengths."""
+    if len(batches) < 2:
+        return None
+    lo, hi = min(batches, key=lambda b: b["duration_s"]), max(batches, key=lambda b: b["duration_s"])
+    c_lo, c_hi = lo["cpu_s"] / lo["vehicles"], hi["cpu_s"] / hi["vehicles"]
+    slope = (c_hi - c_lo) / (hi["duration_s"] - lo["duration_s"])
+    return c_lo - slope * lo["duration_s"], slope
+
+
 def print_table(res: dict) -> None:
     rows = [
         ("closed loop, per physics step (1 kHz)", f"{res['closed_loop_us_per_physics_step']:.2f} µs"),
@@ -397,7 +411,7 @@ def print_table(res: dict) -> None:
         ("real-time factor (best)", f"{res['realtime_factor_best']:.1f}x"),
     ]
     rows[0:0] = [("Python path (reference):", "")]
-    comp, rp, batch = res.get("compiled") or {}, res.get("rotorpy"), res.get("batch")
+    comp, rp, batches = res.get("compiled") or {}, res.get("rotorpy"), res.get("batch") or []
 
     def met(x, aim):
         return f"(aim >= {aim:.3g}: {'met' if x >= aim else 'NOT met'})"
@@ -430,7 +444,7 @@ def print_table(res: dict) -> None:
             rows.append((f"the same, {len(pr['ratios'])} alternating pairs: median (range)",
                          f"{pr['median_ratio']:.0f}x ({pr['min_ratio']:.0f}-{pr['max_ratio']:.0f}x)  "
                          f"{met(pr['median_ratio'], AIM_ROTORPY_RATIO)}"))
-    if batch is not None:
+    for batch in batches:
         head = f"batch, {batch['vehicles']} vehicles × {batch['duration_s']:g} s, {batch['threads']} threads"
         rows += [
             (f"{head}: vehicle-physics-steps/s, kernel alone", f"{batch['steps_per_s_kernel']:.3g}"),
@@ -440,6 +454,10 @@ def print_table(res: dict) -> None:
              f"{batch['steps_per_s_wall']:.3g} / {batch['steps_per_s_cpu']:.3g}  "
              f"{met(batch['steps_per_s_wall'], AIM_BATCH_STEPS_PER_S)}"),
         ]
+    fixed = batch_fixed_cost(batches)
+    if fixed is not None:
+        rows.append(("batch: CPU per vehicle outside the flight's length (fixed) / per simulated s",
+                     f"{fixed[0] * 1e3:.2f} ms / {fixed[1] * 1e3:.2f} ms"))
     rows += [(f"estimator update: {k}", f"{u:.1f} µs") for k, u in res["estimator_update_us"].items()]
     rows += [
         ("controller step", f"{res['controller_step_us']:.1f} µs"),
@@ -474,19 +492,20 @@ def main(argv=None) -> int:
     ap.add_argument("--duration", type=float, default=20.0, help="simulated seconds per run")
     ap.add_argument("--repeat", type=int, default=3, help="closed-loop runs (median reported)")
     ap.add_argument("--batch", type=int, default=1000, help="vehicles of the batch row (0: none)")
-    ap.add_argument("--batch-duration", type=float, default=2.0, help="simulated seconds per batch vehicle")
+    ap.add_argument("--batch-duration", type=float, nargs="+", default=[2.0, 10.0],
+                    help="simulated seconds per batch vehicle (one batch row per length)")
     ap.add_argument("--rotorpy-duration", type=float, default=10.0, help="simulated seconds per RotorPy run")
     ap.add_argument("--no-rotorpy", action="store_true", help="skip the RotorPy comparison")
     a = ap.parse_args(argv)
-    if a.duration <= 1.0 or a.repeat < 1:
-        ap.error("--duration must be > 1 s and --repeat >= 1")
+    if a.duration <= 1.0 or a.repeat < 1 or min(a.batch_duration) <= 0.0:
+        ap.error("--duration must be > 1 s, --repeat >= 1 and --batch-duration > 0")
     compiled_res = bench_compiled(a.duration, a.repeat)  # first: see bench_compiled
     res = bench(a.duration, a.repeat)
     res["compiled"] = compiled_res
     res["rotorpy"] = None if a.no_rotorpy else bench_rotorpy(a.rotorpy_duration, a.repeat)
     res["rotorpy_duration_s"] = a.rotorpy_duration
     res["pairs"] = None if a.no_rotorpy else bench_pairs(a.duration, a.rotorpy_duration, max(a.repeat, 5))
-    res["batch"] = bench_batch(a.batch, a.batch_duration, a.repeat) if a.batch > 0 else None
+    res["batch"] = [bench_batch(a.batch, d, a.repeat) for d in a.batch_duration] if a.batch > 0 else None
     print_table(res)
     if a.out is not None:
         write_json_atomic(a.out, res)

@@ -221,6 +221,37 @@ def _point_wrench(q, Fw, Fb, Pb, Mb, mask, use_mask, f_out, m_out):
 
 
 @nb.njit(cache=True)
+def _log_blocks(O, f_dst, f_src, b_dst, b_src, FB, BB, i_con, i_ext, i_aero, flags):
+    """A compiled run's log blocks from its kernel output ``O`` (K, width), in one pass.
+
+    ``FB[f_dst[j]] = O[:, f_src[j]]``, ``BB[b_dst[j]] = O[:, b_src[j]] > 0.5``; ``flags`` (2, K):
+    whether the contact wrench (six columns from ``i_con``) and the wrench not from the plant's
+    aerodynamics (from ``i_ext``, less the six from ``i_aero`` where ``i_aero`` >= 0) has an entry
+    above 1e-9 in magnitude (NaN: not above).
+    """
+    K = O.shape[0]
+    for j in range(f_dst.shape[0]):
+        d, c = f_dst[j], f_src[j]
+        for k in range(K):
+            FB[d, k] = O[k, c]
+    for j in range(b_dst.shape[0]):
+        d, c = b_dst[j], b_src[j]
+        for k in range(K):
+            BB[d, k] = O[k, c] > 0.5
+    for k in range(K):
+        on_c = False
+        on_d = False
+        for i in range(6):
+            if abs(O[k, i_con + i]) > 1e-9:
+                on_c = True
+            w = O[k, i_ext + i] - O[k, i_aero + i] if i_aero >= 0 else O[k, i_ext + i]
+            if abs(w) > 1e-9:
+                on_d = True
+        flags[0, k] = on_c
+        flags[1, k] = on_d
+
+
+@nb.njit(cache=True)
 def _one(b, K, S, X, OMG, VI, VP, VJ, VJI, VR, VS, VA, VD, FW, FB, PB, MB, MC, ISC, WIND, NZ, PNZ, SP,
          FCH, FKIND, FFAC, FACT, RP, RV, RA, RYAW, CP, CJ, CAI, KIND, WMODE, METHOD, PTEST, NEEDS, NEEDS_ALL,
          FP, OJ, OA, INFO, VAR0, SIGF, ORPOS, NIT, OS, WX, WP, LH, LT, LV, HIST, COUNTS, OUT, max_it_step,
@@ -884,26 +915,20 @@ def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     OT = O.T
     FB = np.empty((len(lay.float_at), K))
     BB = np.empty((len(lay.bool_at), K), dtype=bool)
-    FB[lay.f_dst] = OT[lay.f_src]
-    BB[lay.b_dst] = OT[lay.b_src] > 0.5
+    L = _layout(n)
+    # force and torque side by side in the layout (f_*_W then m_*_B): six columns at a time; with the
+    # aerodynamic plant the disturbances' part is the external wrench less the aerodynamic one
+    flags = np.empty((2, K), dtype=bool)
+    _log_blocks(O, lay.f_dst, lay.f_src, lay.b_dst, lay.b_src, FB, BB, L["f_contact_W"].start,
+                L["f_ext_W"].start, L["f_aero_W"].start if has_power else -1, flags)
     e = lay.extra
     FB[e["t"]] = m["t"]
     FB[e["true_wind_W"]] = m["W0"].T
     for base, key in (("ref_p_W", "RP"), ("ref_v_W", "RV"), ("ref_a_W", "RA")):
         FB[e[base]] = run.arrays[key].T
     FB[e["ref_yaw"]] = run.arrays["RYAW"]
-    L = _layout(n)
-    # force and torque side by side in the layout (f_*_W then m_*_B): six columns at a time
-    i_ext, i_con, i_aero = L["f_ext_W"].start, L["f_contact_W"].start, L["f_aero_W"].start
-    wrench_other = O[:, i_ext:i_ext + 6]
-    if has_power:  # the aerodynamic plant: the rest is what the disturbances (or a plant's own loads) add
-        wrench_other = wrench_other - O[:, i_aero:i_aero + 6]
-
-    def nonzero(q):
-        return (np.abs(q) > 1e-9).any(axis=1)
-
-    BB[e["true_contact"]] = m["contact_on"] | nonzero(O[:, i_con:i_con + 6])
-    BB[e["true_disturbed"]] = m["any_dist"] | nonzero(wrench_other)
+    BB[e["true_contact"]] = m["contact_on"] | flags[0]
+    BB[e["true_disturbed"]] = m["any_dist"] | flags[1]
     dm = observer._det
     thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate, "power": dm.power_gate}
     for d in observer.detector_names:
