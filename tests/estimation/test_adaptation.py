@@ -229,3 +229,54 @@ def test_drag_scale_is_learnt_when_the_vehicle_manoeuvres_not_in_hover(tmp_path)
     _, learnt = _replay(hov, True, adapt_drag=True)
     _, plain = _replay(hov, False)
     assert _speed_rmse(hov, learnt) > _speed_rmse(hov, plain) + 1.0
+
+
+def _power_sensitivity(a, t0=3.0, h=0.05):
+    """Per rotor, mean over the samples after ``t0``: ``dP_el/d|w|`` with the wind scaled along its own
+    direction (attitude, rotor speeds and ground velocity as flown), ``dP_el/dV_xy`` (the in-plane
+    airspeed alone) (W/(m/s)), and the power above idle (W), on the estimator's model."""
+    from aerowrench.aero.model import EstimatorAeroModel
+    from aerowrench.estimation.wind import model_eval
+    from aerowrench.experiments.scenarios import models_dir
+    from aerowrench.rotations import quat_to_rotmat
+
+    model = EstimatorAeroModel.load(models_dir() / "seed.aero.npz")
+    d_w, d_xy, above = [], [], []
+    for k in np.flatnonzero(a["t"] > t0)[::10]:
+        R_WB, w_W, om = quat_to_rotmat(a["q_WB"][k]), a["wind"][k], a["omega"][k]
+        u_W = w_W / np.linalg.norm(w_W)
+
+        def P(v_r_B, om=om):
+            return model_eval(model, om, v_r_B)[2]
+
+        v_r_B = R_WB.T @ (a["v_W"][k] - w_W)
+        d_w.append((P(R_WB.T @ (a["v_W"][k] - w_W - h * u_W)) - P(R_WB.T @ (a["v_W"][k] - w_W + h * u_W)))
+                   / (2 * h))
+        e_B = np.r_[v_r_B[:2] / np.linalg.norm(v_r_B[:2]), 0.0]
+        d_xy.append((P(v_r_B + h * e_B) - P(v_r_B - h * e_B)) / (2 * h))
+        above.append(P(v_r_B) - model.p_idle)
+    return float(np.mean(d_w)), float(np.mean(d_xy)), float(np.mean(above))
+
+
+@pytest.mark.parametrize("mismatch, dP_dw, dP_dVxy", [("", -0.0288, -0.145),
+                                                      ("rotor_drag_scale = 0.7", -0.0824, -0.193)])
+def test_the_powers_hardly_see_the_wind_speed_in_hover(tmp_path, mismatch, dP_dw, dP_dVxy):
+    """Why the drag scale is not learnt in hover: in 6 m/s of steady wind the electrical powers
+    hardly depend on the wind speed, and what they do is a power gain's worth.
+
+    Scaling the wind along its direction at the attitude flown, each rotor's power moves by
+    dP/d|w| = -0.029 W/(m/s) on the model's own plant and -0.082 W/(m/s) on rotor drag ×0.7 (tilted
+    12.8° and 9.7° into the wind): the in-plane induced-power drop, -0.145 / -0.193 W/(m/s) alone,
+    is mostly cancelled by the climb power of the axial flow the tilt makes. Against 0.21-0.23 W of
+    power noise per sample (2 % + 0.05 W) and 9.8-10.5 W above idle, 1 % of the power gain ``g_P``
+    is 3.7 / 1.2 m/s of wind: the powers could fix the airspeed, and with it the drag scale, only
+    with a motor efficiency known to ~0.1-0.3 %, which no calm phase of these flights gives (the
+    wind blows from t = 0). Tolerances: 15 %.
+    """
+    text = DRAG.replace("TRAJECTORY", HOVER).replace("duration = 30.0", "duration = 6.0")
+    a = _flight(tmp_path, mismatch, "hover6", text)
+    d_w, d_xy, above = _power_sensitivity(a)
+    assert d_w == pytest.approx(dP_dw, rel=0.15)
+    assert d_xy == pytest.approx(dP_dVxy, rel=0.15)
+    assert abs(d_xy) > 2.0 * abs(d_w)  # the tilt's climb power cancels most of the in-plane drop
+    assert 0.01 * above / abs(d_w) > 1.0  # 1 % of g_P is more than 1 m/s of wind
