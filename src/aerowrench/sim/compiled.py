@@ -230,14 +230,19 @@ def _log_blocks(O, f_dst, f_src, b_dst, b_src, FB, BB, i_con, i_ext, i_aero, fla
     above 1e-9 in magnitude (NaN: not above).
     """
     K = O.shape[0]
-    for j in range(f_dst.shape[0]):
-        d, c = f_dst[j], f_src[j]
-        for k in range(K):
-            FB[d, k] = O[k, c]
-    for j in range(b_dst.shape[0]):
-        d, c = b_dst[j], b_src[j]
-        for k in range(K):
-            BB[d, k] = O[k, c] > 0.5
+    # a transpose, in tiles of 8 output rows: each block row then receives one cache line per tile
+    # (column by column, a long flight's output is read from memory once per column; row by row,
+    # the block rows, a multiple of 4 KiB apart, evict each other from the cache)
+    for k0 in range(0, K, 8):
+        k1 = min(k0 + 8, K)
+        for j in range(f_dst.shape[0]):
+            d, c = f_dst[j], f_src[j]
+            for k in range(k0, k1):
+                FB[d, k] = O[k, c]
+        for j in range(b_dst.shape[0]):
+            d, c = b_dst[j], b_src[j]
+            for k in range(k0, k1):
+                BB[d, k] = O[k, c] > 0.5
     for k in range(K):
         on_c = False
         on_d = False
@@ -726,6 +731,8 @@ def _stack(runs: list[_Run]) -> dict:
     if any(r.arrays["FCH"].shape[0] < F for r in runs):
         pad.update(("FCH", "FKIND", "FFAC", "FACT"))
     out = {}
+    if len(runs) == 1:  # one run: its own arrays, with the vehicle axis as a view (nothing copied)
+        return {name: np.ascontiguousarray(runs[0].arrays[name][None]) for name in _ARGS}
     for name in _ARGS:
         if name not in pad:
             parts = [r.arrays[name] for r in runs]
