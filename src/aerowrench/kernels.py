@@ -118,6 +118,22 @@ def motor_lag(om0, cmd, s, tau_up, tau_dn, out):
             out[i] = cmd[i] + (om0[i] - cmd[i]) * math.exp(-s / tau)
 
 
+@nb.njit(cache=True, inline="always")
+def _motor_lag_steps(om0, cmd, tau_up, tau_dn, e_up_h, e_dn_h, e_up, e_dn, out_h, out):
+    """:func:`motor_lag` at half a step (``out_h``) and a whole step (``out``), the decay factors
+    ``exp(-s/τ)`` given (``_h``: of the half step): one step's rotor speeds in :func:`rk4_integrate`,
+    whose command is held over the call, so the four factors are the same at every step."""
+    for i in range(om0.shape[0]):
+        up = cmd[i] > om0[i]
+        tau = tau_up if up else tau_dn
+        if tau <= 0.0:
+            out_h[i] = cmd[i]
+            out[i] = cmd[i]
+        else:
+            out_h[i] = cmd[i] + (om0[i] - cmd[i]) * (e_up_h if up else e_dn_h)
+            out[i] = cmd[i] + (om0[i] - cmd[i]) * (e_up if up else e_dn)
+
+
 @nb.njit(cache=True)
 def motor_lag_series(om0, cmd, s, tau_up, tau_dn, out):
     """Rotor speeds ``out`` (K, n) at the times ``s`` (K,) after ``om0`` (n,): :func:`motor_lag` at each."""
@@ -128,12 +144,14 @@ def motor_lag_series(om0, cmd, s, tau_up, tau_dn, out):
 # =========================================================================== built-in plant
 
 
-@nb.njit(cache=True, fastmath=False)
+@nb.njit(cache=True, fastmath=False, inline="always")
 def rigid_body_deriv(x, om, mass, g, J, Jinv, kf, km, rpos, spin, Fw, Fb, Pb, Mb, out):
     """Derivative ``out`` (13,) of the state ``x`` (13,) at rotor speeds ``om`` (n,) (SPEC §2, eq. 1-3).
 
     Nominal rotors (``T = k_f ϖ²`` along ``-z_B`` at the hubs, ``Q = s_i k_m ϖ²``) and the external
     wrench of world forces ``Fw`` and body forces ``Fb`` (D, 3) at ``Pb`` (D, 3) plus the torque ``Mb``.
+    Inlined into :func:`rk4_integrate` (four calls a step with fifteen arguments each: as calls,
+    the aerodynamic plant's 2000 control steps of ten physics steps took 9.3 ms against 7.2).
     """
     qw, qx, qy, qz = x[6], x[7], x[8], x[9]
     wx, wy, wz = x[10], x[11], x[12]
@@ -334,9 +352,11 @@ def plant_aero_truth_batch(X, OM, W, rpos, spin, k_f, drag, cd_area, rho, inv_2r
     """:func:`plant_aero_wrench` along a trajectory ``X`` (K, 13), ``OM`` (K, n), ``W`` (K, 3), warm-started
     sample to sample from ``vi0`` (n,); fills ``T_out``, ``v_out``, ``Vc_out`` (K, n) and ``out`` (K, 6)."""
     n = OM.shape[1]
-    vi = vi0.copy()
-    Tk = np.empty(n)
-    Vk = np.empty(n)
+    buf = np.empty(3 * n)  # one allocation (a closed loop calls this once per control step)
+    vi = buf[0:n]
+    Tk = buf[n:2 * n]
+    Vk = buf[2 * n:3 * n]
+    vi[:] = vi0
     for k in range(X.shape[0]):
         plant_aero_wrench(X[k], OM[k], W[k], rpos, spin, k_f, drag, cd_area, rho, inv_2rhoA, k_inflow,
                           inflow_torque, vi, max_iter, Tk, Vk, out[k])
@@ -369,7 +389,9 @@ def rk4_integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, 
     evaluated once per step, at its midpoint (the state predicted with the previous step's wrench;
     at a call's first step, with the wrench at its start), and held over the four stages, like the
     applied forces: second order in the step for the aerodynamics. The induced velocities ``vi``
-    (N, n) are kept between steps (each solve starts Newton from the previous one's solution).
+    (N, n) are kept between steps and calls: each solve starts Newton from the previous one's
+    solution, extrapolated linearly from the last two within a call (the command is held over a
+    call, so the rotor speeds and the state are smooth there).
     ``wind`` None: the rigid body alone (numba prunes the aerodynamic branch; ``vi`` and the
     coefficients are not read). ``traj_x`` (N, S, 13) and ``traj_om`` (N, S, n) receive every step
     unless they are empty (S = 0 on axis 1).
@@ -384,23 +406,32 @@ def rk4_integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, 
     N = x.shape[0]
     S = Fw.shape[1]
     n = om.shape[1]
-    k1 = np.empty(13)
-    k2 = np.empty(13)
-    k3 = np.empty(13)
-    k4 = np.empty(13)
-    xt = np.empty(13)
-    omh = np.empty(n)
-    om1 = np.empty(n)
-    Tn = np.empty(n)
-    Vn = np.empty(n)
-    fa = np.empty(6)
+    # the scratch in one allocation (this runs once per control step of a closed loop)
+    buf = np.empty(65 + 6 * n + 6)
+    k1 = buf[0:13]
+    k2 = buf[13:26]
+    k3 = buf[26:39]
+    k4 = buf[39:52]
+    xt = buf[52:65]
+    omh = buf[65:65 + n]
+    om1 = buf[65 + n:65 + 2 * n]
+    Tn = buf[65 + 2 * n:65 + 3 * n]
+    Vn = buf[65 + 3 * n:65 + 4 * n]
+    fa = buf[65 + 4 * n:65 + 4 * n + 6]
+    v1 = buf[71 + 4 * n:71 + 5 * n]  # the last two midpoint solves' induced velocities
+    v2 = buf[71 + 5 * n:71 + 6 * n]
+    # the motor lag's decay factors (motor_lag's, the same expressions), computed once
+    h = 0.5 * dt
+    e_up_h = math.exp(-h / tau_up) if tau_up > 0.0 else 0.0
+    e_dn_h = math.exp(-h / tau_dn) if tau_dn > 0.0 else 0.0
+    e_up = math.exp(-dt / tau_up) if tau_up > 0.0 else 0.0
+    e_dn = math.exp(-dt / tau_dn) if tau_dn > 0.0 else 0.0
     for b in range(N):
         xb = x[b]
         ob = om[b]
         for s in range(S):
             Fws, Fbs, Mbs = Fw[b, s], Fb[b, s], Mb[b, s]
-            motor_lag(ob, cmd[b], 0.5 * dt, tau_up, tau_dn, omh)
-            motor_lag(ob, cmd[b], dt, tau_up, tau_dn, om1)
+            _motor_lag_steps(ob, cmd[b], tau_up, tau_dn, e_up_h, e_dn_h, e_up, e_dn, omh, om1)
             rigid_body_deriv(xb, ob, mass, g, J, Jinv, kf, km, rpos, spin, Fws, Fbs, Pb, Mbs, k1)
             if wind is not None:
                 # the aerodynamic wrench at the step's midpoint, the state predicted with the previous
@@ -408,6 +439,17 @@ def rk4_integrate(x, om, cmd, dt, mass, g, J, Jinv, kf, km, rpos, spin, tau_up, 
                 if s == 0:
                     plant_aero_wrench(xb, ob, wind[b, s], rpos, spin, kf, drag, cd_area, rho, inv_2rhoA,
                                       k_inflow, inflow_torque, vi[b], max_iter, Tn, Vn, fa, STAGE_NEWTON_STOP)
+                    for i in range(n):
+                        v2[i] = vi[b, i]
+                else:
+                    # Newton starts from the induced velocities extrapolated linearly from the last
+                    # two solves (the motor lag and the state are smooth within a call): the first
+                    # step is then mostly below the stop, one evaluation instead of two. (At the
+                    # second step the last two are half a step apart.)
+                    for i in range(n):
+                        v1[i] = vi[b, i]
+                        vi[b, i] = vi[b, i] + (vi[b, i] - v2[i]) * (2.0 if s == 1 else 1.0)
+                        v2[i] = v1[i]
                 for i in range(13):
                     xt[i] = k1[i]
                 _add_wrench(xt, fa, mass, Jinv)
@@ -461,14 +503,25 @@ def _est_newton(vi, V_c, V2, c0, a, c):
     return max(vi - g / max(dg, 1e-12), 0.0)
 
 
+#: the estimator's inflow solve stops after a Newton step below this fraction of the new ``v_i``:
+#: the error left is then at the rounding (about the step squared over ``v_i`` where Newton
+#: converges quadratically, at most about the step where it converges slowly, in fast descent),
+#: and further steps only move ``v_i`` by a rounding step; in hover with a few m/s of wind, four
+#: or five steps instead of the eight of :data:`aerowrench.aero.model.INFLOW_NEWTON`. (1e-9 left up to
+#: ~1e-10 in slow convergence: central differences of airspeeds a rounding apart then differ
+#: visibly. Relative to ``v_i``, not ``v_h0``: a ``v_i`` on its way to 0, fast climb, goes on to 0.)
+INFLOW_STEP_STOP = 1e-12
+
+
 @nb.njit(cache=True, inline="always")
 def est_rotor_inflow(w, V_c, V2, k_f, c, k_inflow, nit):
     """The estimator's thrust ``T`` (N), hover induced velocity ``v_h0`` and induced velocity ``v_i`` (m/s).
 
     One rotor at speed ``w`` = ``|ϖ|`` (rad/s) in the airspeed of the CoM: axial ``V_c`` (m/s, + in
     climb), in-plane ``V2`` = ``V_xy²``; ``c = 1/(2ρA)``. ``T = max(0, k_f ϖ² - k_λ ϖ (V_c + v_i -
-    v_h0))`` with ``v_i`` from Glauert's equation at that thrust: ``T`` eliminated, ``nit`` Newton
-    steps (:func:`_est_newton`) from the hover value (normal working state only).
+    v_h0))`` with ``v_i`` from Glauert's equation at that thrust: ``T`` eliminated, at most ``nit``
+    Newton steps (:func:`_est_newton`) from the hover value, stopping after a step of at most
+    :data:`INFLOW_STEP_STOP` times the new ``v_i`` (normal working state only).
     """
     T0 = k_f * w * w
     vh0 = math.sqrt(T0 * c)
@@ -476,7 +529,11 @@ def est_rotor_inflow(w, V_c, V2, k_f, c, k_inflow, nit):
     c0 = T0 + a * (vh0 - V_c)
     vi = vh0
     for _ in range(nit):
-        vi = _est_newton(vi, V_c, V2, c0, a, c)
+        vn = _est_newton(vi, V_c, V2, c0, a, c)
+        d = abs(vn - vi)
+        vi = vn
+        if d <= INFLOW_STEP_STOP * vn:
+            break
     return max(c0 - a * vi, 0.0), vh0, vi
 
 
@@ -551,12 +608,13 @@ def est_model_batch(W, V, k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, et
 def _est_inflow_lockstep(w, VV, K, k_f, c, k_inflow, nit, L):
     """:func:`est_rotor_inflow` of every rotor ``w`` (n,) at each of the airspeeds ``VV[:K]`` (K, 3).
 
-    The ``K n`` Newton iterations run side by side (each the same operations as the rotor's own
-    solve, so the same numbers to the last bit, but independent chains the processor overlaps).
+    The ``K n`` Newton iterations run side by side (each the same operations and the same stopping
+    rule as the rotor's own solve, so the same numbers to the last bit, but independent chains the
+    processor overlaps; a chain that has stopped is carried unchanged until every one has).
     ``L`` (6, >= K n) scratch; on return ``L[0, k n + i]`` is ``v_i`` and ``L[5, k n + i]`` ``T``.
     """
     n = w.shape[0]
-    VI, C0, AA, VC, V2 = L[0], L[1], L[2], L[3], L[4]
+    VI, C0, AA, VC, V2, ST = L[0], L[1], L[2], L[3], L[4], L[5]
     for k in range(K):
         Vc = -VV[k, 2]
         v2 = VV[k, 0] * VV[k, 0] + VV[k, 1] * VV[k, 1]
@@ -571,10 +629,21 @@ def _est_inflow_lockstep(w, VV, K, k_f, c, k_inflow, nit, L):
             VC[j] = Vc
             V2[j] = v2
             VI[j] = vh0
+            ST[j] = 1.0
     nk = K * n
     for _ in range(nit):
+        # ST[j] < 0: chain j has stopped (its own solve left the loop there)
+        left = 0
         for j in range(nk):
-            VI[j] = _est_newton(VI[j], VC[j], V2[j], C0[j], AA[j], c)
+            vo = VI[j]
+            vn = _est_newton(vo, VC[j], V2[j], C0[j], AA[j], c)
+            live = ST[j] > 0.0
+            stops = abs(vn - vo) <= INFLOW_STEP_STOP * vn
+            VI[j] = vn if live else vo
+            ST[j] = -1.0 if stops else ST[j]
+            left += 1 if (live and not stops) else 0
+        if left == 0:
+            break
     TT = L[5]
     for j in range(nk):
         TT[j] = max(C0[j] - AA[j] * VI[j], 0.0)
@@ -635,9 +704,64 @@ def _lu_solve(A, nn, piv, b):
         b[i] = s / A[i, i]
 
 
+@nb.njit(cache=True, inline="always")
+def _chol(A, nn):
+    """Cholesky factor ``L`` of the symmetric ``A[:nn, :nn]`` in place (read: its lower triangle;
+    written: ``L`` there); False, ``A`` half overwritten, where ``A`` is not positive definite."""
+    for j in range(nn):
+        s = A[j, j]
+        for k in range(j):
+            s -= A[j, k] * A[j, k]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        A[j, j] = d
+        for i in range(j + 1, nn):
+            t = A[i, j]
+            for k in range(j):
+                t -= A[i, k] * A[j, k]
+            A[i, j] = t / d
+    return True
+
+
+@nb.njit(cache=True, inline="always")
+def _chol_fwd(A, nn, b):
+    """``b[:nn] <- L⁻¹ b`` with the factor of :func:`_chol`."""
+    for i in range(nn):
+        s = b[i]
+        for k in range(i):
+            s -= A[i, k] * b[k]
+        b[i] = s / A[i, i]
+
+
+@nb.njit(cache=True, inline="always")
+def _chol_solve(A, nn, b):
+    """Solve ``A x = b`` in place in ``b[:nn]`` with the factor of :func:`_chol` (``L Lᵀ x = b``)."""
+    _chol_fwd(A, nn, b)
+    for i in range(nn - 1, -1, -1):
+        s = b[i]
+        for k in range(i + 1, nn):
+            s -= A[k, i] * b[k]
+        b[i] = s / A[i, i]
+
+
 @nb.njit(cache=True)
 def _spd_quad(S, lo, nn, y, A, piv, b):
-    """``yᵀ S[lo:lo+nn, lo:lo+nn]⁻¹ y`` for ``y`` (nn,); scratch ``A`` (>= nn, >= nn), ``b`` (>= nn,)."""
+    """``yᵀ S[lo:lo+nn, lo:lo+nn]⁻¹ y`` for ``y`` (nn,); scratch ``A`` (>= nn, >= nn), ``b`` (>= nn,).
+
+    ``‖L⁻¹ y‖²`` with the Cholesky factor ``L`` (an innovation covariance is positive definite: no
+    pivoting, one triangular solve); LU with partial pivoting where it is not.
+    """
+    for i in range(nn):
+        b[i] = y[i]
+        for j in range(i + 1):
+            A[i, j] = S[lo + i, lo + j]
+    if _chol(A, nn):
+        _chol_fwd(A, nn, b)
+        s = 0.0
+        for i in range(nn):
+            s += b[i] * b[i]
+        return s
     for i in range(nn):
         b[i] = y[i]
         for j in range(nn):
@@ -661,10 +785,17 @@ def _matmul_into(A, B, m, p, q, out):
             out[i, j] = s
 
 
+@nb.njit(cache=True, inline="always")
+def wind_ekf_work_size(n, nx):
+    """Length of :func:`wind_ekf_step`'s scratch ``work`` (float64) for ``n`` rotors and ``nx`` states."""
+    M = 3 + n
+    return 42 * n + (23 + 7 * M + 2 * nx) * max(M + 1, nx) + 2 * (M + 1)
+
+
 @nb.njit(cache=True)
 def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f, gate_f,
                   k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
-                  kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out):
+                  kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out, work=None):
     """Predict + update of the wind EKF (:mod:`aerowrench.estimation.wind`) on the estimator's model.
 
     The state ``x`` is the wind ``w_W`` (3,) or, with online adaptation, ``(w_W, ln g_T, ln g_P,
@@ -697,8 +828,10 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     Cost (each sample runs this): the model's inflow at the airspeed and at the six of the
     central-difference Jacobian is solved in one lockstep pass (:func:`_est_inflow_lockstep`, the
     same numbers as seven :func:`est_model` calls), the linear algebra is written out for these
-    small systems (innovation covariance formed once, its blocks reused; LU with partial
-    pivoting), and the scratch is two arrays per call.
+    small systems (innovation covariance formed once, its blocks reused; Cholesky, LU with partial
+    pivoting where a covariance is not positive definite), and the scratch is one block, ``work``
+    (:func:`wind_ekf_work_size` float64; None: allocated here), which :func:`observer_run` passes in
+    (one allocation per call, not four).
     """
     n = w.shape[0]
     p = x.shape[0] - 3
@@ -706,8 +839,11 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     M = 3 + n  # force (3) and power (n) measurements
     M1 = M + 1  # and the pseudo-measurement
     C = max(M1, nx)
-    # scratch: the lockstep inflow (6 rows of 7 n), then matrices by rows of width C
-    L = np.empty((6, 7 * n))
+    # scratch, in one block (``work`` or allocated here): the lockstep inflow (6 rows of 7 n), the
+    # matrices by rows of width C, and the pivots and selected rows (integers)
+    if work is None:
+        work = np.empty(wind_ekf_work_size(n, nx))
+    L = work[0:42 * n].reshape((6, 7 * n))
     o_vv, o_f0, o_m0, o_p0, o_fp, o_fn, o_mp, o_pp, o_pn, o_y, o_rn = 0, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16
     o_jv = 17
     o_h = o_jv + M
@@ -721,9 +857,11 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     o_b = o_rs + 1
     o_ikh = o_b + 1
     o_t1 = o_ikh + nx
-    Wk = np.empty((o_t1 + nx, max(C, 3, n)))
-    ip = np.empty((2, M1), dtype=np.int64)
-    piv, sel = ip[0], ip[1]
+    o_w = 42 * n
+    o_i = o_w + (o_t1 + nx) * C
+    Wk = work[o_w:o_i].reshape((o_t1 + nx, C))
+    ip = work[o_i:o_i + 2 * M1].view(np.int64)
+    piv, sel = ip[0:M1], ip[M1:2 * M1]
     if p > 3:
         # the vertical wind's running mean z (time constant t_vz): z <- z + a (w_z - z)
         az = -math.expm1(-dt / t_vz)
@@ -856,24 +994,36 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
                 Rs[a] = r_vz
                 for j in range(nx):
                     HsP[a, j] = Pc[6, j]
-        for a in range(nr):
-            ra = sel[a]
-            for bb in range(nr):
-                rb = sel[bb]
-                if ra < M and rb < M:
-                    A[a, bb] = Sa[ra, rb]
-                elif ra < M:
-                    A[a, bb] = HP[ra, 6]
-                elif rb < M:
-                    A[a, bb] = HP[rb, 6]
-                else:
-                    A[a, bb] = Pc[6, 6] + Rs[a]
-        _lu_factor(A, nr, piv)
+        # S factored by Cholesky (positive definite: no pivoting, half the work of LU); by LU with
+        # partial pivoting where it is not
+        chol = False
+        for attempt in range(2):
+            for a in range(nr):
+                ra = sel[a]
+                for bb in range(nr):
+                    rb = sel[bb]
+                    if ra < M and rb < M:
+                        A[a, bb] = Sa[ra, rb]
+                    elif ra < M:
+                        A[a, bb] = HP[ra, 6]
+                    elif rb < M:
+                        A[a, bb] = HP[rb, 6]
+                    else:
+                        A[a, bb] = Pc[6, 6] + Rs[a]
+            if attempt == 0:
+                chol = _chol(A, nr)
+                if chol:
+                    break
+            else:
+                _lu_factor(A, nr, piv)
         # the gain K = P Hsᵀ S⁻¹, as Kᵀ = S⁻¹ (Hs P)
         for j in range(nx):
             for a in range(nr):
                 b[a] = HsP[a, j]
-            _lu_solve(A, nr, piv, b)
+            if chol:
+                _chol_solve(A, nr, b)
+            else:
+                _lu_solve(A, nr, piv, b)
             for a in range(nr):
                 KT[a, j] = b[a]
         schmidt = p > 0 and not learn
@@ -918,13 +1068,18 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
                 s = 0.5 * (Pc[i, j] + Pc[j, i])
                 Pc[i, j] = s
                 Pc[j, i] = s
-        # the update's NIS, ysᵀ S⁻¹ ys
+        # the update's NIS, ysᵀ S⁻¹ ys (‖L⁻¹ ys‖² with the Cholesky factor)
         for a in range(nr):
             b[a] = ys[a]
-        _lu_solve(A, nr, piv, b)
         s = 0.0
-        for a in range(nr):
-            s += ys[a] * b[a]
+        if chol:
+            _chol_fwd(A, nr, b)
+            for a in range(nr):
+                s += b[a] * b[a]
+        else:
+            _lu_solve(A, nr, piv, b)
+            for a in range(nr):
+                s += ys[a] * b[a]
         out[1] = s
     out[2] = 1.0 if force_in else 0.0
     if p > 0:
@@ -1078,24 +1233,35 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     N = T.shape[0]
     n = OM.shape[1]
     mass, g, max_gap = fp[11], fp[12], fp[9]
-    ok = np.zeros(7, dtype=np.bool_)
-    present = np.ones(7, dtype=np.bool_)
+    # the scratch in two allocations (a closed loop calls this once per sample)
+    flags = np.zeros(14, dtype=np.bool_)
+    ok = flags[0:7]
+    present = flags[7:14]
+    present[:] = True
     present[6] = has_pw
-    h_acc = np.empty(3)
-    h_gyr = np.empty(3)
-    h_vel = np.empty(3)
-    h_q = np.empty(4)
-    h_om = np.empty(n)
-    h_pw = np.zeros(n)
-    R = np.empty((3, 3))
-    fm = np.empty(3)
-    sig_p = np.empty(n)
-    wout = np.zeros(13)
-    e = np.empty(6)
-    a_prev = np.zeros(6)
+    nw = wind_ekf_work_size(n, WX.shape[0])
+    buf = np.empty(63 + 3 * n + nw)
+    h_acc = buf[0:3]
+    h_gyr = buf[3:6]
+    h_vel = buf[6:9]
+    h_q = buf[9:13]
+    R = buf[13:22].reshape((3, 3))
+    fm = buf[22:25]
+    wout = buf[25:38]
+    e = buf[38:44]
+    a_prev = buf[44:50]
     # online adaptation: the wind filter's state carries the model's log-gains (WX (6,)) or not (3,)
-    qg = np.array([fp[53], fp[53], fp[54]])
-    gbound = np.array([fp[55], fp[55], fp[56]])
+    qg = buf[50:53]
+    gbound = buf[53:56]
+    qg[0], qg[1], qg[2] = fp[53], fp[53], fp[54]
+    gbound[0], gbound[1], gbound[2] = fp[55], fp[55], fp[56]
+    h_om = buf[63:63 + n]
+    h_pw = buf[63 + n:63 + 2 * n]
+    sig_p = buf[63 + 2 * n:63 + 3 * n]
+    wwork = buf[63 + 3 * n:63 + 3 * n + nw]  # the wind filter's scratch
+    h_pw[:] = 0.0
+    wout[:] = 0.0
+    a_prev[:] = 0.0
     for k in range(N):
         t = T[k]
         dt = DT[k]
@@ -1246,7 +1412,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, use_f, sig_p, sig_f,
                               fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
                               fp[44], fp[45], nit, fp[29], qg, gbound, learn, fp[57], fp[58], fp[59],
-                              fp[60], wout)
+                              fp[60], wout, wwork)
                 if use_p:
                     S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
                 S[20] = 1.0

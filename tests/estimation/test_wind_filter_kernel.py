@@ -146,7 +146,7 @@ def test_wind_ekf_step_matches_numpy_transcription(adapt):
             # entries are differences of large ones)
             worst = max(worst, float(np.max(np.abs(got - ref)) / np.max(np.abs(ref))))
     print(f"largest relative difference: {worst:.1e}")
-    assert worst < 3e-12  # measured: 8e-13 (3 states), 9e-13 (7)
+    assert worst < 3e-12  # measured: 1.1e-12 (3 states), 1.1e-12 (7)
 
 
 def test_lockstep_inflow_is_the_model_to_the_last_bit():

@@ -50,8 +50,9 @@ __all__ = ["MLPAirspeed", "EstimatorAeroModel", "FORMAT", "INFLOW_NEWTON"]
 FORMAT = "aerowrench-aero-model-1"
 #: Largest decompressed size of a model file (bytes): the shipped ones are a few kB.
 MAX_MODEL_BYTES = 20_000_000
-#: Newton steps of the inflow solve (:meth:`EstimatorAeroModel._evaluate`, from the hover value;
-#: converged to ~1e-10 relative in the normal working state within 6).
+#: Newton steps of the inflow solve at most (:meth:`EstimatorAeroModel._evaluate`, from the hover
+#: value; converged to ~1e-10 relative in the normal working state within 6, and the solve stops
+#: once converged: :data:`aerowrench.kernels.INFLOW_STEP_STOP`).
 INFLOW_NEWTON = 8
 #: models read by :meth:`EstimatorAeroModel.load`, by the file's content (files of at most
 #: ``_CACHE_BYTES``); :meth:`~EstimatorAeroModel.load` hands out copies
@@ -185,9 +186,10 @@ class EstimatorAeroModel:
         Every rotor sees the airspeed of the CoM (no ``w_B × r``). Per rotor,
         ``T = max(0, k_f ϖ² - k_λ ϖ (V_c + v_i - v_h0))`` with ``v_i`` from Glauert's equation
         ``v_i sqrt(V_xy² + (V_c + v_i)²) = T/(2ρA)`` at that thrust: ``T`` eliminated, Newton's
-        method on ``v_i`` from its hover value, :data:`INFLOW_NEWTON` steps (normal working state
-        only); rotor drag ``-|ϖ_i| diag(d_xy, d_xy, d_z) v_r_B`` and the thrust change ``T_i - k_f ϖ²``
-        (along ``-z_B``) at the hubs, body drag ``-½ρ C_D A ‖v_r‖ v_r`` at the CoM; electrical power
+        method on ``v_i`` from its hover value, at most :data:`INFLOW_NEWTON` steps, stopping once
+        converged (:data:`aerowrench.kernels.INFLOW_STEP_STOP`; normal working state only); rotor
+        drag ``-|ϖ_i| diag(d_xy, d_xy, d_z) v_r_B`` and the thrust change ``T_i - k_f ϖ²`` (along
+        ``-z_B``) at the hubs, body drag ``-½ρ C_D A ‖v_r‖ v_r`` at the CoM; electrical power
         ``P_idle + P_a/η``, ``P_a = T (v_i + V_c)``.
 
         Parameters
