@@ -479,6 +479,12 @@ class ObserverState(NamedTuple):
         release), the detectors off
     restore_pending : bool, the wind was put back at a flag's rise; the contact estimate follows the
         model's change at the next wind update
+    c_hold_W : (3,) array or None, N, world: the contact force the wind filter takes as known while
+        a contact is flagged (``track_during_contact``): the mean of the instantaneous remainder over
+        the flag's first window, then following it
+    c_n : int, samples that mean has taken since the flag (for the wind filter) rose; 0 while down
+    c_gated : bool, the last sample's force, less that known contact, was gated out: the wind is
+        held again (the contact may have ended or changed) until the force is back in the gate
     """
 
     wrench: EstimatorState
@@ -496,6 +502,9 @@ class ObserverState(NamedTuple):
     reacquire_until: float = -math.inf
     flagged_run: int = 0
     restore_pending: bool = False
+    c_hold_W: np.ndarray | None = None
+    c_n: int = 0
+    c_gated: bool = False
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -828,14 +837,33 @@ class Observer:
         aero, wrench, restore_pending = st.aero, st.wrench, st.restore_pending
         wind_state, nis_f, nis_p, wind_W, wind_pending = st.wind, 0.0, 0.0, None, st.wind_pending + dt
         reacquiring = t < st.reacquire_until
+        c_hold, c_n, c_gated = st.c_hold_W, st.c_n, st.c_gated
         if we is not None:
+            wind_gate = st.contact and not reacquiring  # the flag gates the wind filter's force
+            if not wind_gate:
+                c_hold, c_n, c_gated = None, 0, False
             if held is not None and all(ok.get(ch, False) for ch in WIND_CHANNELS):
-                wind_state, wo = we.step(st.wind, held, wind_pending, st.contact and not reacquiring,
-                                         use_force=ok.get("acc", False) and in_domain,
+                use_force = ok.get("acc", False) and in_domain
+                # tracking during contact: past the flag's first window the contact is a known force
+                known = (c_hold if we.params.track_during_contact and wind_gate and use_force
+                         and c_n >= self._release_n else None)
+                wind_state, wo = we.step(st.wind, held, wind_pending, wind_gate, hold=c_gated,
+                                         use_force=use_force,
                                          use_power=ok.get("power", True),
                                          converging=t - t0 < self._det.arm_time or reacquiring,
                                          adapt=(t - t0 >= self._det.arm_time and not saturated
-                                                and t >= st.reacquire_until + self._det.arm_time))
+                                                and t >= st.reacquire_until + self._det.arm_time
+                                                and known is None),
+                                         f_contact_W=known)
+                c_gated = known is not None and not wo.force_used
+                if we.params.track_during_contact and wind_gate and use_force and wo.f_meas_W is not None:
+                    # the known contact: the mean of the instantaneous remainder over the flag's first
+                    # window (the wind held), then following it with contact_hold_tau
+                    r = wo.f_meas_W - wo.f_aero_W
+                    c_n += 1
+                    a = 1.0 / c_n if c_n <= self._release_n else -math.expm1(
+                        -wind_pending / we.params.contact_hold_tau)
+                    c_hold = r.copy() if c_hold is None else c_hold + a * (r - c_hold)
                 # the model's wrench, and the force-balance gain's correction it includes (adaptation)
                 aero, nis_f, nis_p, wind_pending = (wo.f_aero_W, wo.m_aero_B, wo.f_gain_W), wo.nis_force, \
                     wind_state.nis_power_avg, 0.0
@@ -879,6 +907,7 @@ class Observer:
             if release:
                 # the contact has ended: its estimate restarts from zero (instead of decaying over
                 # 1/K) and the wind filter re-acquires, from the force, what changed meanwhile
+                c_hold, c_n = None, 0
                 reacquire_until = t + we.params.reacquire_time
                 wind_state = wind_state._replace(P=self._wind_p_reset(wind_state.P))
                 wrench = wrench._replace(f_W=np.zeros(3), m_B=np.zeros(3))
@@ -899,6 +928,7 @@ class Observer:
                     and flagged_run > self._release_n):
                 # the flag, up throughout the release window, drops with the detectors armed: the
                 # contact has ended as for a release (the wind re-acquires, the estimate restarts)
+                c_hold, c_n = None, 0
                 reacquire_until = t + wp.reacquire_time
                 wind_state = wind_state._replace(P=self._wind_p_reset(wind_state.P))
                 wrench = wrench._replace(f_W=np.zeros(3), m_B=np.zeros(3))
@@ -918,7 +948,7 @@ class Observer:
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
         self.state = ObserverState(wrench, wind_state, gate, t0, t, last, pending, wind_pending, aero,
                                    usable, rearm_until, history, reacquire_until, flagged_run,
-                                   restore_pending)
+                                   restore_pending, c_hold, c_n, c_gated)
         self.held_measurement = held if held is not None else meas
         if not valid:
             self.invalid_samples += 1
@@ -1043,6 +1073,8 @@ class Observer:
         we = self.wind_estimator
         if we is not None and we.params.method == "mlp":
             return "the wind method 'mlp' (a neural network) is evaluated in Python"
+        if we is not None and we.params.track_during_contact:
+            return "the wind tracked during contact (track_during_contact) runs in Python"
         return None
 
     def _kernel_config(self) -> dict:

@@ -219,6 +219,28 @@ class WindEstimatorParams:
         error grows with the airspeed (on the model's own plant, gains learnt at 4.6 m/s in
         turbulence went to ×1.036 / ×0.974); a limit of 3 m/s was measured, and was not better on
         balance (docs/wind.md).
+    track_during_contact : bool
+        Keep using the force in the wind filter while a contact is flagged (in
+        :class:`~aerowrench.observer.Observer`; off by default): once the flag has been up for the
+        release window ``2/K``, the contact is taken as a known, slowly varying force ``c_W`` (N,
+        world): the mean over that window of the instantaneous remainder ``m a − f_rotors − f_aero``
+        (the wind held meanwhile), then following it with ``contact_hold_tau``. The filter is fed
+        the force measurement less ``c_W`` (body frame at each sample), at ``q_wind ×
+        q_track_factor`` and through the force gate, so the wind keeps tracking turbulence during a
+        long contact; when the contact ends the measured force steps by ``−c_W``, which the gate
+        keeps out (the wind is held again while it does: the contact may have ended) and the
+        release rule sees. The model's gains do not learn meanwhile. The compiled observer does not
+        have it yet: with it on, :meth:`~aerowrench.observer.Observer.run` and the compiled closed
+        loop take the Python path.
+    contact_hold_tau : float
+        Time constant (s, > 0) with which that known contact force follows the remainder after its
+        first window (inf: fixed at the window's mean). 1 s: in the 1 N contact sweeps of the nine
+        model-mismatch cases 3 of 306 runs latched, against 5 with it fixed (15 with the wind held).
+    q_track_factor : float
+        Factor (> 0) on ``q_wind`` while the wind is tracked during a contact (0.1: the wind's
+        random walk at a tenth of its intensity). Near zero airspeed the force hardly sees the wind,
+        and at the full process noise the filter's own noise moved the wind by 0.35-0.42 m/s during
+        the push of ``calm_push`` (0.18-0.29 m/s at 0.1).
     """
 
     method: str = "fusion"
@@ -255,6 +277,9 @@ class WindEstimatorParams:
     adapt_drag_airspeed: float = 3.0
     adapt_max_airspeed: float = math.inf
     adapt_bound_drag: float = 0.7
+    track_during_contact: bool = False
+    contact_hold_tau: float = 1.0
+    q_track_factor: float = 0.1
 
     def __post_init__(self):
         if self.method not in WIND_METHODS:
@@ -268,7 +293,7 @@ class WindEstimatorParams:
                   "q_contact_factor", "arm_time", "power_window", "min_contact_force", "min_contact_torque",
                   "release_fraction", "reacquire_time", "restore_wind_lookback", "adapt_sigma0",
                   "adapt_sigma0_drag", "adapt_q", "adapt_q_drag", "adapt_bound", "adapt_bound_drag",
-                  "adapt_vertical_window", "adapt_vertical_sigma", "adapt_drag_airspeed"):
+                  "adapt_vertical_window", "adapt_vertical_sigma", "adapt_drag_airspeed", "q_track_factor"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v > 0):
                 raise ParameterError(f"wind.{f}", f"must be finite and > 0, got {v!r}")
@@ -286,6 +311,12 @@ class WindEstimatorParams:
         if not (0.0 < self.release_torque_force_keep <= 1.0):
             raise ParameterError("wind.release_torque_force_keep", f"must be in (0, 1], got "
                                  f"{self.release_torque_force_keep!r}")
+        if not (self.contact_hold_tau > 0):  # inf: fixed after its first window
+            raise ParameterError("wind.contact_hold_tau", f"must be > 0 (inf: fixed), got "
+                                 f"{self.contact_hold_tau!r}")
+        if self.track_during_contact and self.method not in ("force", "fusion"):
+            raise ParameterError("wind.track_during_contact", f"needs the method 'force' or 'fusion' (the "
+                                 f"force measurement in the filter), got {self.method!r}")
         if self.release_fraction >= 1.0:
             raise ParameterError("wind.release_fraction", f"must be < 1, got {self.release_fraction!r}")
 
@@ -320,6 +351,8 @@ class WindOutput(NamedTuple):
     force_used : bool, whether the force measurement entered the update (not gated out)
     f_gain_W : (3,) N, world -- the force-balance gain's correction included in ``f_aero_W`` (zero without
         adaptation): not aerodynamic, so the detectors' relative model error leaves it out
+    f_meas_W : (3,) N, world -- the instantaneous external force measured, ``R (m a_B - f_rotors)``
+        (any known contact force not taken out); only with ``track_during_contact`` (else None)
     """
 
     wind_W: np.ndarray
@@ -328,6 +361,7 @@ class WindOutput(NamedTuple):
     nis_force: float
     force_used: bool
     f_gain_W: np.ndarray | None = None
+    f_meas_W: np.ndarray | None = None
 
 
 class WindEstimator:
@@ -396,7 +430,8 @@ class WindEstimator:
 
     def step(self, state: WindState, meas: Measurement, dt: float, contact: bool,
              use_force: bool = True, use_power: bool = True,
-             converging: bool = False, adapt: bool = True) -> tuple[WindState, WindOutput]:
+             converging: bool = False, adapt: bool = True,
+             f_contact_W=None, hold: bool = False) -> tuple[WindState, WindOutput]:
         """One sample: returns the new state and its :class:`WindOutput`.
 
         Parameters
@@ -415,6 +450,13 @@ class WindEstimator:
             The model's gains may learn from this sample (with online adaptation; the observer
             passes False while it re-acquires after a release). They learn only where the force
             enters the update.
+        f_contact_W : (3,) array, optional
+            A contact force taken as known (N, world; ``track_during_contact``): it is taken out of
+            the force measurement, which is then used although ``contact`` is set, at the process
+            noise × ``q_track_factor`` (still through the gate).
+        hold : bool
+            With ``f_contact_W``: the wind is held as during contact (process noise ×
+            ``q_contact_factor``), the force still used where it passes the gate.
         """
         p = self.params
         if p.method == "mlp" and not (use_force and use_power):
@@ -434,16 +476,21 @@ class WindEstimator:
             f_a, m_a = self._model_wrench(meas, x)
             return new, WindOutput(x.copy(), f_a, m_a, 0.0, False, np.zeros(3))
         use_p = use_power and p.method in ("power", "fusion") and meas.power is not None
-        use_f = use_force and p.method in ("force", "fusion") and not contact
+        known = f_contact_W is not None
+        use_f = use_force and p.method in ("force", "fusion") and (known or not contact)
         Pm = self._zeros_n if meas.power is None else np.asarray(meas.power, float)
         w = np.asarray(meas.omega, float)
         R, fm, sig_p, out = self._R, self._fm, self._sigp, self._out
         sp = self._sensors
         wind_prep(np.asarray(meas.q_WB, float), w, np.asarray(meas.acc_B, float), self.vehicle.mass,
                   self.vehicle.k_f, Pm, sp.power_noise_rel, sp.power_noise_abs, p.power_model_W, R, fm, sig_p)
+        f_meas_W = R @ fm if p.track_during_contact else None
+        if known:
+            fm -= R.T @ np.asarray(f_contact_W, float)
         mo = self.model
         x, P = state.x.copy(), state.P.copy()  # the kernel updates in place
-        q = p.q_wind * (p.q_contact_factor if contact else 1.0)
+        q = p.q_wind * (p.q_contact_factor if contact and (hold or not known) else
+                        p.q_track_factor if known else 1.0)
         gate = self.gate if (p.method == "fusion" and not converging) else np.inf
         wind_ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, use_f, sig_p,
                       self.sig_f, p.model_rel_force, gate,
@@ -456,7 +503,7 @@ class WindEstimator:
             nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)
         return (WindState(x, P, nis_p, True),
                 WindOutput(x[:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[0]), bool(out[2]),
-                           out[10:13].copy()))
+                           out[10:13].copy(), f_meas_W))
 
     # ------------------------------------------------------------ stateful wrapper
     def reset(self) -> None:

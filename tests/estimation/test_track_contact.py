@@ -1,0 +1,90 @@
+"""The wind tracked during a contact (``track_during_contact``): the contact taken as a known force
+in the wind filter's force measurement, so the wind follows turbulence while a contact is flagged and
+the contact estimate drops when the contact ends."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from aerowrench.errors import ParameterError
+from aerowrench.estimation.wind import WindEstimator, WindEstimatorParams
+from aerowrench.experiments.runner import scenario_run
+from aerowrench.experiments.scenarios import find_scenario, load_scenario
+from aerowrench.observer import _load_aero_model
+from aerowrench.rotations import quat_to_rotmat
+from aerowrench.sensors import REALISTIC, Measurement
+from aerowrench.sim import simulate
+from aerowrench.vehicle import PRESETS
+
+
+def test_a_known_contact_force_is_taken_out_of_the_force_measurement():
+    """The filter step with a contact force ``c_W`` on the accelerometer and ``c_W`` given as known is
+    the contact-free step: the same wind, covariance and model wrench (to rounding), the force used
+    although the contact is flagged, at the process noise times ``q_track_factor`` (1 here; less
+    with the default 0.1); ``hold`` is the contact's process noise with the force still used."""
+    veh = PRESETS["seed"]
+    we = WindEstimator(_load_aero_model("seed"), veh, REALISTIC,
+                       WindEstimatorParams(adapt=True, track_during_contact=True, q_track_factor=1.0), 0.01)
+    q = np.array([math.cos(0.05), 0.03, math.sin(0.05), 0.0])
+    q /= np.linalg.norm(q)
+    om = np.full(veh.n_rotors, veh.hover_omega) * np.array([1.01, 0.99, 1.0, 1.02])[:veh.n_rotors]
+    base = Measurement(0.0, np.array([0.3, -0.2, -9.6]), np.zeros(3), om, np.zeros(3),
+                       np.array([0.5, -0.3, 0.1]), q, np.full(veh.n_rotors, 40.0))
+    c_W = np.array([0.7, -0.4, 0.3])
+    pushed = dataclasses.replace(base, acc_B=base.acc_B + quat_to_rotmat(q).T @ c_W / veh.mass)
+    s0 = we.initial_state()._replace(x=np.array([4.0, -2.0, 0.3, 0.01, -0.01, 0.0, 0.0]))
+    free_s, free = we.step(s0, base, 0.01, False, adapt=False)
+    known_s, known = we.step(s0, pushed, 0.01, True, adapt=False, f_contact_W=c_W)
+    np.testing.assert_allclose(known_s.x, free_s.x, atol=1e-12)
+    np.testing.assert_allclose(known_s.P, free_s.P, atol=1e-12)
+    np.testing.assert_allclose(known.f_aero_W, free.f_aero_W, atol=1e-12)
+    assert known.force_used and free.force_used
+    np.testing.assert_allclose(known.f_meas_W - free.f_meas_W, c_W, atol=1e-12)
+    held_s, held = we.step(s0, pushed, 0.01, True, adapt=False, f_contact_W=c_W, hold=True)
+    assert held.force_used and np.trace(held_s.P[:3, :3]) < np.trace(known_s.P[:3, :3])
+    slow = WindEstimator(_load_aero_model("seed"), veh, REALISTIC,
+                         WindEstimatorParams(adapt=True, track_during_contact=True), 0.01)
+    slow_s, _ = slow.step(s0, pushed, 0.01, True, adapt=False, f_contact_W=c_W)
+    assert np.trace(held_s.P[:3, :3]) < np.trace(slow_s.P[:3, :3]) < np.trace(known_s.P[:3, :3])
+
+
+def _run(seed: int, compiled: bool = True, **wind) -> dict:
+    """``mismatch_contact_1n`` run ``seed``, the observer adapting, its ``[wind]`` fields ``wind`` changed."""
+    _, run = scenario_run(load_scenario(find_scenario("mismatch_contact_1n")), seed=seed)
+    cfg = run["config"]
+    wind_cfg = cfg.observer.wind.model_copy(update={"adapt": True, **wind})
+    obs = cfg.observer.model_copy(update={"wind": wind_cfg})
+    run["config"] = dataclasses.replace(cfg, observer=obs)
+    return simulate(**run, compiled=compiled)
+
+
+def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
+    """Run seed 1005 (11-13 m/s, adapting): during the first 1 N contact (8-10 s) the turbulence moves
+    the wind by about 2.5 m/s; held, the wind was 4.6 m/s off at the contact's end, the contact
+    estimate turned into a 0.9 N phantom and the flag stayed up 2.77 s after it (latched). Tracked,
+    the three contacts release in 0.32, 0.25, 0.46 s, nothing latches, the contact force RMSE goes
+    from 0.84 to 0.49 N and the wind RMSE from 1.72 to 0.93 m/s (measured)."""
+    res = _run(1005, track_during_contact=True)
+    assert res.info["compiled_reason"]  # the rule runs on the Python path
+    m = res.metrics
+    assert m["contact_release_times_s"] == pytest.approx([0.32, 0.25, 0.46], abs=0.05)
+    assert not m["contact_latched"] and m["contact_false_stretches"] == 0
+    assert m["contact_force_rmse_N"] == pytest.approx(0.49, abs=0.05)
+    assert m["wind_rmse_m_s"] == pytest.approx(0.93, abs=0.1)
+    off = _run(1005, compiled=False).metrics
+    assert off["contact_latched"] and off["contact_release_times_s"][0] == pytest.approx(2.77, abs=0.05)
+    assert off["contact_force_rmse_N"] == pytest.approx(0.84, abs=0.05)
+    assert off["wind_rmse_m_s"] == pytest.approx(1.72, abs=0.1)
+
+
+@pytest.mark.parametrize(("field", "value"), [("contact_hold_tau", 0.0), ("contact_hold_tau", -1.0),
+                                              ("contact_hold_tau", math.nan), ("q_track_factor", 0.0),
+                                              ("q_track_factor", math.inf), ("q_track_factor", math.nan)])
+def test_tracking_settings_are_validated(field, value):
+    with pytest.raises(ParameterError, match=f"wind.{field}"):
+        WindEstimatorParams(**{field: value})
+    with pytest.raises(ParameterError, match="wind.track_during_contact"):
+        WindEstimatorParams(method="power", track_during_contact=True)
+    WindEstimatorParams(contact_hold_tau=math.inf)  # inf: the known contact fixed after its first window
