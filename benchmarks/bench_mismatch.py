@@ -24,6 +24,7 @@ Usage::
     python benchmarks/bench_mismatch.py --quick            # ~2 min on 2 free cores
     python benchmarks/bench_mismatch.py --json out.json    # full: 30 min of turbulence per case
     python benchmarks/bench_mismatch.py --quick --adapt    # the observer adapting its model online
+    python benchmarks/bench_mismatch.py --adapt --track    # and tracking the wind during contact
 
 Prints a table; ``--json`` also writes every figure (with the per-case sweep summaries' user
 figures and run counts).
@@ -66,11 +67,16 @@ WINDOW_S = 0.1
 
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
-    i, part, n, mm, adapt = args
+    i, part, n, mm, adapt, track = args
     sc = load_scenario(find_scenario(part))
     update = {"mismatch": MismatchSpec(**mm)}
+    we = {}
     if adapt:  # the scenario's [wind_estimation] adapt = true
-        update["wind_estimation"] = sc.wind_estimation.model_copy(update={"adapt": True})
+        we["adapt"] = True
+    if track:  # and track_during_contact = true
+        we["track_during_contact"] = True
+    if we:
+        update["wind_estimation"] = sc.wind_estimation.model_copy(update=we)
     sc = sc.model_copy(update=update)
     res = run_sweep(sc, n, None, workers=1, window=WINDOW_S)
     return i, part, res.summary, res.runs
@@ -141,12 +147,14 @@ def main(argv=None) -> None:
     ap.add_argument("--json", default=None, help="also write every figure to this JSON file")
     ap.add_argument("--adapt", action="store_true",
                     help="the observer adapts its model online ([wind] adapt = true)")
+    ap.add_argument("--track", action="store_true",
+                    help="the wind tracked during a contact ([wind] track_during_contact = true)")
     a = ap.parse_args(argv)
     cases = [c for c in CASES if a.cases is None or c[0] in a.cases]
     if not cases:
         ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
     counts = RUNS["quick" if a.quick else "full"]
-    jobs = [(i, part, n, mm, a.adapt) for i, (_, mm) in enumerate(cases)
+    jobs = [(i, part, n, mm, a.adapt, a.track) for i, (_, mm) in enumerate(cases)
             for part, n in zip(PARTS, counts, strict=True)]
     jobs.sort(key=lambda j: -j[2] * (60 if "quiet" in j[1] else 20))  # longest first
     t0 = time.perf_counter()
@@ -159,12 +167,13 @@ def main(argv=None) -> None:
     rows = [(name, case_figures(got[i])) for i, (name, _) in enumerate(cases)]
     print(f"model mismatch ({'quick' if a.quick else 'full'}: runs per case steady/calm_push/turbulence/"
           f"1 N contacts = {'/'.join(map(str, counts))}; estimator: nominal model"
-          f"{', adapted online' if a.adapt else ''}, fused contact flag; "
+          f"{', adapted online' if a.adapt else ''}{', wind tracked during contact' if a.track else ''}, "
+          f"fused contact flag; "
           f"{wall:.0f} s wall)")
     print(format_table(rows))
     if a.json:
         per_case = dict(zip(PARTS, counts, strict=True))
-        write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt,
+        write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "track": a.track,
                             "runs_per_case": per_case, "wall_s": wall,
                             "cases": [{"case": n, "mismatch": mm, **f}
                                       for (n, f), (_, mm) in zip(rows, cases, strict=True)]})

@@ -1141,14 +1141,16 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "adapt_vertical_window", "adapt_vertical_sigma", "adapt_drag_airspeed",
                "adapt_max_airspeed", "release_floor_m2", "release_torque_veto2", "release_on_drop",
                "restore_wind_onset", "restore_wind_lookback",
-               "release_torque_keep2", "release_torque_force_keep2")
+               "release_torque_keep2", "release_torque_force_keep2", "track_during_contact",
+               "q_track_factor", "contact_hold_tau")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
              "pending": 24, "wind_pending": 25, "has_aero": 26, "aero": 27, "valid": 33,
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
-             "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47}
-OBS_STATE_SIZE = 48
+             "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47, "c_hold_W": 48, "c_n": 51,
+             "c_gated": 52}
+OBS_STATE_SIZE = 53
 #: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
 OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
@@ -1194,8 +1196,11 @@ def _obs_check(ch, v, t, last_has, last_t, last_val, fp):
 def _obs_contact_ended(S, WP, t, fp):
     """A flagged contact has ended (released, or its flag dropped): the contact estimate restarts
     from zero and the wind filter re-acquires from the force for ``reacquire_time`` (the wind's
-    uncertainty reset to ``sigma_p0``; the learnt model's kept)."""
+    uncertainty reset to ``sigma_p0``; the learnt model's kept; a contact the wind filter took as
+    known is forgotten)."""
     S[43] = t + fp[50]
+    for i in range(48, 53):
+        S[i] = 0.0
     for i in range(6):
         S[i] = 0.0
     for i in range(3):
@@ -1253,6 +1258,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     # online adaptation: the wind filter's state carries the model's log-gains (WX (6,)) or not (3,)
     qg = buf[50:53]
     gbound = buf[53:56]
+    fmW = buf[56:59]  # the measured external force, world (the wind tracked during contact)
+    n_rel = HIST.shape[0] - 1  # the release window (2/K), in samples
     qg[0], qg[1], qg[2] = fp[53], fp[53], fp[54]
     gbound[0], gbound[1], gbound[2] = fp[55], fp[55], fp[56]
     h_om = buf[63:63 + n]
@@ -1390,23 +1397,38 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         S[25] += dt
         reacquiring = t < S[43]
         if wind_mode:
+            contact = S[21] > 0.5 and not reacquiring  # the flag gates the wind filter's force
+            if not contact:
+                for i in range(48, 53):
+                    S[i] = 0.0
             if held and ok[2] and ok[4] and ok[5]:
                 use_force = ok[0] and in_domain  # outside the domain the force says nothing of the air
                 use_power = ok[6] if has_pw else True
-                contact = S[21] > 0.5 and not reacquiring
+                # the wind tracked during contact: past the flag's first window the contact is a
+                # known force c (S[48:51], world), the mean remainder over that window, then following it
+                track = fp[68] > 0.5 and contact and use_force
+                known = track and S[51] >= n_rel
                 # start-up and re-acquisition: every force sample is used, none gated out
                 gate = math.inf if (t - t0 < fp[24] or reacquiring) else fp[36]
                 wdt = S[25]
                 use_p = use_power and method != 1 and held_pw
-                use_f = use_force and method != 0 and not contact
+                use_f = use_force and method != 0 and (known or not contact)
                 if not held_pw:
                     for i in range(n):
                         h_pw[i] = 0.0
                 wind_prep(h_q, h_om, h_acc, mass, fp[29], h_pw, fp[30], fp[31], fp[32], R, fm, sig_p)
-                qw = fp[33] * (fp[34] if contact else 1.0)
+                if track:
+                    for i in range(3):
+                        fmW[i] = R[i, 0] * fm[0] + R[i, 1] * fm[1] + R[i, 2] * fm[2]
+                if known:
+                    for i in range(3):
+                        fm[i] -= R[0, i] * S[48] + R[1, i] * S[49] + R[2, i] * S[50]
+                # held during contact, also while tracking where the last force was gated out (the
+                # contact may have ended or changed)
+                qw = fp[33] * (fp[34] if contact and (S[52] > 0.5 or not known) else fp[69] if known else 1.0)
                 # the wind converges first; nothing is learnt at a rotor limit nor within arm_time of a
-                # release (the manoeuvre that follows a contact)
-                learn = t - t0 >= fp[24] and t >= S[43] + fp[24] and not saturated
+                # release (the manoeuvre that follows a contact), nor while a contact is taken as known
+                learn = (t - t0 >= fp[24] and t >= S[43] + fp[24] and not saturated and not known)
                 for i in range(6):
                     a_prev[i] = S[27 + i]
                 wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, use_f, sig_p, sig_f,
@@ -1415,6 +1437,12 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                               fp[60], wout, wwork)
                 if use_p:
                     S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
+                S[52] = 1.0 if (known and wout[2] < 0.5) else 0.0
+                if track:
+                    S[51] += 1.0
+                    a = 1.0 / S[51] if S[51] <= n_rel else -math.expm1(-wdt / fp[70])
+                    for i in range(3):
+                        S[48 + i] += a * (fmW[i] - wout[3 + i] - S[48 + i])
                 S[20] = 1.0
                 for i in range(6):
                     S[27 + i] = wout[3 + i]

@@ -1073,8 +1073,6 @@ class Observer:
         we = self.wind_estimator
         if we is not None and we.params.method == "mlp":
             return "the wind method 'mlp' (a neural network) is evaluated in Python"
-        if we is not None and we.params.track_during_contact:
-            return "the wind tracked during contact (track_during_contact) runs in Python"
         return None
 
     def _kernel_config(self) -> dict:
@@ -1116,7 +1114,9 @@ class Observer:
                       restore_wind_onset=float(wp.restore_wind_onset),
                       restore_wind_lookback=float(self._restore_n),
                       release_torque_keep2=self._release_torque_keep2,
-                      release_torque_force_keep2=self._release_torque_fkeep2)
+                      release_torque_force_keep2=self._release_torque_fkeep2,
+                      track_during_contact=float(wp.track_during_contact), q_track_factor=wp.q_track_factor,
+                      contact_hold_tau=wp.contact_hold_tau)
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 

@@ -66,8 +66,13 @@ def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     estimate turned into a 0.9 N phantom and the flag stayed up 2.77 s after it (latched). Tracked,
     the three contacts release in 0.32, 0.25, 0.46 s, nothing latches, the contact force RMSE goes
     from 0.84 to 0.49 N and the wind RMSE from 1.72 to 0.93 m/s (measured)."""
-    res = _run(1005, track_during_contact=True)
-    assert res.info["compiled_reason"]  # the rule runs on the Python path
+    res = _run(1005, compiled=False, track_during_contact=True)
+    # the compiled chain runs the same rule: the same log to 1e-9
+    fast = _run(1005, compiled=True, track_during_contact=True)
+    assert fast.info.get("compiled") and "compiled_reason" not in fast.info
+    cols = [c for c in res.log.columns if c.startswith(("est_", "det_"))]
+    np.testing.assert_allclose(fast.log[cols].to_numpy(float), res.log[cols].to_numpy(float),
+                               rtol=0, atol=1e-9)
     m = res.metrics
     assert m["contact_release_times_s"] == pytest.approx([0.32, 0.25, 0.46], abs=0.05)
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0

@@ -229,9 +229,8 @@ class WindEstimatorParams:
         q_track_factor`` and through the force gate, so the wind keeps tracking turbulence during a
         long contact; when the contact ends the measured force steps by ``−c_W``, which the gate
         keeps out (the wind is held again while it does: the contact may have ended) and the
-        release rule sees. The model's gains do not learn meanwhile. The compiled observer does not
-        have it yet: with it on, :meth:`~aerowrench.observer.Observer.run` and the compiled closed
-        loop take the Python path.
+        release rule sees. The model's gains do not learn meanwhile. The compiled observer
+        (:func:`aerowrench.kernels.observer_run`) runs the same rule.
     contact_hold_tau : float
         Time constant (s, > 0) with which that known contact force follows the remainder after its
         first window (inf: fixed at the window's mean). 1 s: in the 1 N contact sweeps of the nine

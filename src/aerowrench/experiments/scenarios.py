@@ -248,6 +248,8 @@ class WindEstimationSpec(_M):
     adapt: bool = Field(False, description="online adaptation of the model's force-balance and power "
                         "gains in contact-free flight")
     adapt_drag: bool = Field(False, description="with adapt: also a drag scale (needs manoeuvres)")
+    track_during_contact: bool = Field(False, description="keep tracking the wind during a flagged "
+                                       "contact, the contact taken as a known force")
 
 
 class ForceSpec(_M):
@@ -534,7 +536,8 @@ class Scenario(_M):
         if we is not None:
             kw["wind"] = dict(model=we.model or self.vehicle.preset, method=we.method, q_wind=we.q_wind,
                               model_rel_force=we.model_rel_force, power_test=we.power_test,
-                              adapt=we.adapt, adapt_drag=we.adapt_drag)
+                              adapt=we.adapt, adapt_drag=we.adapt_drag,
+                              track_during_contact=we.track_during_contact)
         if localise:
             guards = bool(self.world and self.world.guards)
             kw["localisation"] = dict(hull="vehicle+guards" if guards else "vehicle")
