@@ -786,6 +786,25 @@ def _matmul_into(A, B, m, p, q, out):
 
 
 @nb.njit(cache=True, inline="always")
+def _selected_cov(A, sel, nr, M, Sa, HP, Pc, Rs):
+    """``A[:nr, :nr]``: the innovation covariance of the selected rows ``sel[:nr]`` of the
+    measurements (< ``M``: from ``Sa``) and of the pseudo-measurement on the seventh state (``M``:
+    its variance ``Pc[6, 6] + Rs``, its cross terms ``HP[:, 6]``)."""
+    for a in range(nr):
+        ra = sel[a]
+        for bb in range(nr):
+            rb = sel[bb]
+            if ra < M and rb < M:
+                A[a, bb] = Sa[ra, rb]
+            elif ra < M:
+                A[a, bb] = HP[ra, 6]
+            elif rb < M:
+                A[a, bb] = HP[rb, 6]
+            else:
+                A[a, bb] = Pc[6, 6] + Rs[a]
+
+
+@nb.njit(cache=True, inline="always")
 def wind_ekf_work_size(n, nx):
     """Length of :func:`wind_ekf_step`'s scratch ``work`` (float64) for ``n`` rotors and ``nx`` states."""
     M = 3 + n
@@ -996,26 +1015,11 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
                     HsP[a, j] = Pc[6, j]
         # S factored by Cholesky (positive definite: no pivoting, half the work of LU); by LU with
         # partial pivoting where it is not
-        chol = False
-        for attempt in range(2):
-            for a in range(nr):
-                ra = sel[a]
-                for bb in range(nr):
-                    rb = sel[bb]
-                    if ra < M and rb < M:
-                        A[a, bb] = Sa[ra, rb]
-                    elif ra < M:
-                        A[a, bb] = HP[ra, 6]
-                    elif rb < M:
-                        A[a, bb] = HP[rb, 6]
-                    else:
-                        A[a, bb] = Pc[6, 6] + Rs[a]
-            if attempt == 0:
-                chol = _chol(A, nr)
-                if chol:
-                    break
-            else:
-                _lu_factor(A, nr, piv)
+        _selected_cov(A, sel, nr, M, Sa, HP, Pc, Rs)
+        chol = _chol(A, nr)
+        if not chol:  # the factorisation overwrote A: formed again
+            _selected_cov(A, sel, nr, M, Sa, HP, Pc, Rs)
+            _lu_factor(A, nr, piv)
         # the gain K = P Hsᵀ S⁻¹, as Kᵀ = S⁻¹ (Hs P)
         for j in range(nx):
             for a in range(nr):
@@ -1193,14 +1197,30 @@ def _obs_check(ch, v, t, last_has, last_t, last_val, fp):
 
 
 @nb.njit(cache=True, inline="always")
+def _obs_forget_known(S):
+    """The contact the wind filter took as known (``track_during_contact``) is forgotten."""
+    for i in range(48, 53):
+        S[i] = 0.0
+
+
+@nb.njit(cache=True, inline="always")
+def _obs_flagged_rows(HIST):
+    """How many of the release window's rows (``HIST``) had the flag up."""
+    m = 0
+    for j in range(HIST.shape[0]):
+        if HIST[j, 6] > 0.5:
+            m += 1
+    return m
+
+
+@nb.njit(cache=True, inline="always")
 def _obs_contact_ended(S, WP, t, fp):
     """A flagged contact has ended (released, or its flag dropped): the contact estimate restarts
     from zero and the wind filter re-acquires from the force for ``reacquire_time`` (the wind's
     uncertainty reset to ``sigma_p0``; the learnt model's kept; a contact the wind filter took as
     known is forgotten)."""
     S[43] = t + fp[50]
-    for i in range(48, 53):
-        S[i] = 0.0
+    _obs_forget_known(S)
     for i in range(6):
         S[i] = 0.0
     for i in range(3):
@@ -1399,8 +1419,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         if wind_mode:
             contact = S[21] > 0.5 and not reacquiring  # the flag gates the wind filter's force
             if not contact:
-                for i in range(48, 53):
-                    S[i] = 0.0
+                _obs_forget_known(S)
             if held and ok[2] and ok[4] and ok[5]:
                 use_force = ok[0] and in_domain  # outside the domain the force says nothing of the air
                 use_power = ok[6] if has_pw else True
@@ -1568,13 +1587,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 HIST[idx, 14 + i] = WX[i]
             S[41], S[42] = hlen, head
             # flagged throughout the window (its M samples), not a flicker
-            run = S[21] > 0.5 and hlen > M - 1
-            if run:
-                for j in range(M):
-                    if HIST[j, 6] < 0.5:
-                        run = False
-                        break
-            if run:
+            if S[21] > 0.5 and hlen > M - 1 and _obs_flagged_rows(HIST) == M:
                 c2 = 0.0
                 d2 = 0.0
                 c2h = 0.0
@@ -1691,28 +1704,20 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         if in_domain:  # outside it, what the detectors said last holds for the wind filter
             # the flag, up throughout the release window, drops with the detectors armed: the contact
             # has ended as for a release (the wind re-acquires, the estimate restarts)
-            dropped = fp[63] > 0.5 and wind_mode and armed and S[21] > 0.5 and not fused and t >= S[43]
-            if dropped:
-                dropped = int(S[41]) > HIST.shape[0] - 1
-                for j in range(HIST.shape[0]):
-                    if HIST[j, 6] < 0.5:
-                        dropped = False
-            if dropped:
+            full = int(S[41]) > n_rel  # the window has all its rows
+            if (fp[63] > 0.5 and wind_mode and armed and S[21] > 0.5 and not fused and t >= S[43] and full
+                    and _obs_flagged_rows(HIST) == n_rel + 1):
                 _obs_contact_ended(S, WP, t, fp)
             # a flag rises, down throughout the window before: the wind goes back to its value
             # restore_wind_lookback before (what the filter learnt from the contact's first samples is
             # undone); the contact estimate follows at the next wind update (restore_pending)
-            if fp[64] > 0.5 and wind_mode and S[21] < 0.5 and fused and int(S[41]) > HIST.shape[0] - 1:
-                fresh = t >= S[43]
-                for j in range(HIST.shape[0]):
-                    if HIST[j, 6] > 0.5:
-                        fresh = False
-                if fresh:
-                    # the row restore_wind_lookback samples back (the oldest is M - 1 back)
-                    hd = (int(S[42]) + HIST.shape[0] - 1 - int(fp[65])) % HIST.shape[0]
-                    for i in range(3):
-                        WX[i] = HIST[hd, 14 + i]
-                    S[47] = 1.0
+            if (fp[64] > 0.5 and wind_mode and S[21] < 0.5 and fused and full and t >= S[43]
+                    and _obs_flagged_rows(HIST) == 0):
+                # the row restore_wind_lookback samples back (the oldest is n_rel back)
+                hd = (int(S[42]) + n_rel - int(fp[65])) % HIST.shape[0]
+                for i in range(3):
+                    WX[i] = HIST[hd, 14 + i]
+                S[47] = 1.0
             S[21] = 1.0 if fused else 0.0
         S[23] = t
         S[33] = 1.0 if usable else 0.0

@@ -53,6 +53,7 @@ from pydantic import (
     model_validator,
 )
 
+from ._memo import IdentityMemo, Memo
 from .errors import ParameterError, ScenarioError
 from .estimation.wind import WindEstimator, WindEstimatorParams, WindState
 from .estimation.wrench import EstimatorGains, EstimatorState, estimator_update, initial_state
@@ -598,54 +599,40 @@ def _load_aero_model(spec: str):
 
 
 #: the estimator gains of an observer configuration (frozen), by the configuration
-_GAINS: dict = {}
+_GAINS = IdentityMemo()
 #: the chi-square detectors' fixed figures (threshold, information, variances), by their inputs
-_CHI2: dict = {}
+_CHI2 = Memo()
+#: the longest rotor arm (m) of a rotor layout, by the layout (the vehicles' own tuple)
+_ARMS = IdentityMemo()
 
 
 def _config_gains(config) -> EstimatorGains:
     """``config.gains`` (immutable), made once per configuration object."""
-    hit = _GAINS.get(id(config))
-    if hit is not None and hit[0] is config:
-        return hit[1]
-    if len(_GAINS) >= 64:
-        _GAINS.clear()
-    gains = config.gains
-    _GAINS[id(config)] = (config, gains)
-    return gains
-
-
-#: the longest rotor arm (m) of a rotor layout, by the layout (the vehicles' own tuple)
-_ARMS: dict = {}
+    return _GAINS.get((config,), lambda: config.gains)
 
 
 def _arm(vehicle: VehicleParams) -> float:
     """The longest rotor arm of ``vehicle`` (m), once per rotor layout object."""
     rp = vehicle.rotor_positions
-    hit = _ARMS.get(id(rp))
-    if hit is not None and hit[0] is rp and isinstance(rp, tuple):
-        return hit[1]
-    arm = float(np.max(np.linalg.norm(vehicle.r_B, axis=1)))
-    if isinstance(rp, tuple):  # immutable: the same layout while it lives
-        if len(_ARMS) >= 64:
-            _ARMS.clear()
-        _ARMS[id(rp)] = (rp, arm)
-    return arm
+
+    def arm() -> float:
+        return float(np.max(np.linalg.norm(vehicle.r_B, axis=1)))
+
+    # a tuple is immutable: the same layout while it lives
+    return _ARMS.get((rp,), arm) if isinstance(rp, tuple) else arm()
 
 
 def _chi2_detector(cls, cov: np.ndarray, dt: float, rate: float, min_force: float, min_torque: float):
     """``cls(cov, dt, rate, min_force, min_torque)`` (a :class:`Chi2Detector`), made once per inputs;
     its arrays are read-only (shared by the observers made with the same inputs)."""
-    key = (cov.shape, cov.tobytes(), float(dt), float(rate), float(min_force), float(min_torque))
-    det = _CHI2.get(key)
-    if det is None:
+    def make():
         det = cls(cov, dt, rate, min_force, min_torque)
         for a in (det.covariance, det.info, det.variances):
             a.flags.writeable = False
-        if len(_CHI2) >= 64:
-            _CHI2.clear()
-        _CHI2[key] = det
-    return det
+        return det
+
+    return _CHI2.get((cov.shape, cov.tobytes(), float(dt), float(rate), float(min_force), float(min_torque)),
+                     make)
 
 
 class Observer:

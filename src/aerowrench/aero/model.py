@@ -43,6 +43,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._memo import Memo
 from ..errors import AerowrenchError, LogError, ParameterError
 
 __all__ = ["MLPAirspeed", "EstimatorAeroModel", "FORMAT", "INFLOW_NEWTON"]
@@ -56,7 +57,7 @@ MAX_MODEL_BYTES = 20_000_000
 INFLOW_NEWTON = 8
 #: models read by :meth:`EstimatorAeroModel.load`, by the file's content (files of at most
 #: ``_CACHE_BYTES``); :meth:`~EstimatorAeroModel.load` hands out copies
-_LOADED: dict = {}
+_LOADED = Memo(16)
 _CACHE_BYTES = 1_000_000
 
 
@@ -364,13 +365,7 @@ class EstimatorAeroModel:
             if data is None:  # large, or unreadable (which _load reports)
                 return cls._load(path)
             # a file whose bytes were read before: a copy of the model made from them
-            key = (cls, hashlib.sha1(data).hexdigest())
-            hit = _LOADED.get(key)
-            if hit is None:
-                hit = cls._load(path)
-                if len(_LOADED) >= 16:
-                    _LOADED.clear()
-                _LOADED[key] = hit
+            hit = _LOADED.get((cls, hashlib.sha1(data).hexdigest()), lambda: cls._load(path))
             return copy.deepcopy(hit)
         except AerowrenchError:
             raise

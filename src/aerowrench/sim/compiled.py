@@ -48,6 +48,7 @@ import numba as nb
 import numpy as np
 
 from .. import kernels as _k
+from .._memo import IdentityMemo, Memo
 from ..kernels import observer_run, plant_aero_truth_batch, quat_to_rotmat9, rk4_integrate
 
 __all__ = ["closed_loop", "controller_kernel", "controller_params", "compiled_reason", "simulate_compiled",
@@ -592,7 +593,7 @@ def compiled_reason(config=None, plant=None) -> str | None:
 
 
 #: noise covariances of the detectors' calibration already made in this process, by its inputs
-_CALIBRATIONS: dict[str, np.ndarray] = {}
+_CALIBRATIONS = Memo(32)
 
 
 @dataclass
@@ -629,14 +630,13 @@ def _prepare(vehicle, trajectory, disturbances=(), config=None, *, estimator_veh
     ocfg = cfg.observer
     # the detectors' noise calibration is a deterministic function of these: done once per process
     ckey = None if noise_covariance is not None else repr((ocfg, model, cfg.sensors, dtc))
-    if ckey is not None and ckey in _CALIBRATIONS:
-        noise_covariance = _CALIBRATIONS[ckey].copy()
+    known = None if ckey is None else _CALIBRATIONS.peek(ckey)
+    if known is not None:
+        noise_covariance = known.copy()
     observer = Observer(ocfg, model, dt=dtc, sensors=cfg.sensors, noise_covariance=noise_covariance,
                         aero_model=aero_model)
-    if ckey is not None and ckey not in _CALIBRATIONS:
-        if len(_CALIBRATIONS) >= 32:
-            _CALIBRATIONS.clear()
-        _CALIBRATIONS[ckey] = observer.noise_covariance.copy()
+    if ckey is not None and known is None:
+        _CALIBRATIONS.put(ckey, observer.noise_covariance.copy())
     if observer.compiled_reason is not None:
         return observer.compiled_reason
     white, pnoise = sensors.draw(K)
@@ -886,22 +886,16 @@ def _log_columns(n: int, has_power: bool, wind_mode: bool, detectors: tuple) -> 
 
 
 #: observer configurations with the run's sensor noise, by the (frozen) settings they are made of
-_OBSERVER_CONFIGS: dict = {}
+_OBSERVER_CONFIGS = IdentityMemo()
 
 
 def _observer_config(ocfg, sensors):
     """``info["observer_config"]`` of a run as the harness gives it (one frozen object per settings)."""
     if ocfg.noise is not None:
         return ocfg
-    key = (id(ocfg), id(sensors))
-    hit = _OBSERVER_CONFIGS.get(key)
-    if hit is None or hit[0] is not ocfg or hit[1] is not sensors:
-        from .harness import _noise_spec
+    from .harness import _noise_spec
 
-        if len(_OBSERVER_CONFIGS) >= 64:
-            _OBSERVER_CONFIGS.clear()
-        hit = _OBSERVER_CONFIGS[key] = (ocfg, sensors, ocfg.updated(noise=_noise_spec(sensors)))
-    return hit[2]
+    return _OBSERVER_CONFIGS.get((ocfg, sensors), lambda: ocfg.updated(noise=_noise_spec(sensors)))
 
 
 def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):

@@ -25,6 +25,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pandas as pd
 
+from .._memo import Memo
 from ..contact.localisation import disturbance_contact_point
 from ..control import SEED_GAINS, ControllerGains, TrackingController
 from ..errors import ParameterError
@@ -358,7 +359,7 @@ def sample_run(vehicle: VehicleParams, trajectory, disturbances, cfg: SimConfig,
 #: a vehicle's matrices derived from others (``allocation_pinv`` from ``allocation_matrix``,
 #: ``J_inv`` from ``J``), read-only, by the matrix they are derived from: vehicles that differ
 #: elsewhere (a mass) share them rather than invert the same matrix again
-_DERIVED: dict = {}
+_DERIVED = Memo()
 
 
 def _share_derived(vehicle) -> None:
@@ -372,13 +373,11 @@ def _share_derived(vehicle) -> None:
             continue
         src = np.asarray(getattr(vehicle, source))
         key = (name, src.dtype.str, src.shape, src.tobytes())
-        hit = _DERIVED.get(key)
+        hit = _DERIVED.peek(key)
         if hit is None:
             hit = np.array(getattr(vehicle, name))  # computed (and kept) by the vehicle itself
             hit.flags.writeable = False
-            if len(_DERIVED) >= 64:
-                _DERIVED.clear()
-            _DERIVED[key] = hit
+            _DERIVED.put(key, hit)
         else:
             cache[name] = hit
 

@@ -20,6 +20,8 @@ import numba as nb
 import numpy as np
 import pandas as pd
 
+from .._memo import IdentityMemo, Memo
+
 __all__ = ["compute_metrics", "edges", "recovery_time", "quiet_mask", "flag_figures",
            "CONTACT_TOL_S", "LATCH_S"]
 
@@ -64,38 +66,27 @@ def _vec(log, base: str) -> np.ndarray:
 
 
 #: the smallest estimator gain of an observer configuration (frozen), by the configuration
-_MIN_GAIN: dict = {}
+_MIN_GAIN = IdentityMemo()
+#: the detectors of a log (sorted), by its column names
+_DETECTORS = Memo()
 
 
 def _min_gain(cfg) -> float:
     """``min(k_f, k_m)`` of a run's estimator gains (1/s), once per observer configuration."""
     ocfg = getattr(cfg, "observer", None)
-    hit = _MIN_GAIN.get(id(ocfg)) if ocfg is not None else None
-    if hit is not None and hit[0] is ocfg:
-        return hit[1]
-    gains = cfg.estimator_gains
-    K = min(min(gains.k_f), min(gains.k_m))
-    if ocfg is not None:
-        if len(_MIN_GAIN) >= 64:
-            _MIN_GAIN.clear()
-        _MIN_GAIN[id(ocfg)] = (ocfg, K)
-    return K
 
+    def make() -> float:
+        gains = cfg.estimator_gains
+        return min(min(gains.k_f), min(gains.k_m))
 
-#: the detectors of a log (sorted), by its column names
-_DETECTORS: dict = {}
+    return make() if ocfg is None else _MIN_GAIN.get((ocfg,), make)
 
 
 def _detector_names(columns) -> list[str]:
     """The detectors whose flags a log with these columns has (sorted)."""
     key = tuple(columns)
-    hit = _DETECTORS.get(key)
-    if hit is None:
-        hit = tuple(sorted({c[4:-5] for c in key if c.startswith("det_") and c.endswith("_flag")}))
-        if len(_DETECTORS) >= 64:
-            _DETECTORS.clear()
-        _DETECTORS[key] = hit
-    return list(hit)
+    return list(_DETECTORS.get(key, lambda: tuple(sorted({c[4:-5] for c in key
+                                                          if c.startswith("det_") and c.endswith("_flag")}))))
 
 
 def edges(flag: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
