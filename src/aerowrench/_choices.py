@@ -13,3 +13,5 @@ WIND_METHODS = ("power", "force", "mlp", "fusion")
 FRAMES = ("ned-frd", "enu-flu")
 #: Quaternion component orders a CSV/Parquet log may declare.
 QUAT_ORDERS = ("wxyz", "xyzw")
+#: What becomes of non-finite samples in a CSV/Parquet log's required columns.
+NAN_POLICIES = ("coast", "drop", "raise")

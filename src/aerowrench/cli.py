@@ -311,7 +311,7 @@ def cmd_estimate(args) -> int:
     with atomic_dir(out) as tmp:  # whole or absent
         res = estimate_log(args.log, vehicle=args.vehicle, out_dir=tmp, observer=observer,
                            fmt=args.format, figures=not args.no_figures, frame=args.frame,
-                           quat_order=args.quat_order)
+                           quat_order=args.quat_order, nan_policy=args.nan_policy)
     res.files = {k: out / Path(v).relative_to(tmp) if Path(v).is_relative_to(tmp) else v
                  for k, v in res.files.items()}
     for w in res.warnings:
@@ -334,7 +334,8 @@ def cmd_identify(args) -> int:
             kw.update(pwm_min=args.pwm_range[0], pwm_max=args.pwm_range[1])
         actuator = ActuatorModel.px4(args.thr_mdl_fac or 0.0, **kw)
     res = identify_log(args.log, out=check_output_file(args.out), mass=args.mass, vehicle=args.vehicle,
-                       frame=args.frame, quat_order=args.quat_order, actuator=actuator,
+                       frame=args.frame, quat_order=args.quat_order, nan_policy=args.nan_policy,
+                       actuator=actuator,
                        figures=not args.no_figures)
     for w in res.warnings:
         print(f"aerowrench: warning: {w}", file=sys.stderr)
@@ -351,6 +352,14 @@ def add_convention_options(p) -> None:
                    help="the log's world/body frames when the file does not declare them (default ned-frd)")
     p.add_argument("--quat-order", choices=QUAT_ORDERS, default=None,
                    help="the log's quaternion order when the file does not declare it (default wxyz)")
+
+
+def add_nan_policy_option(p, default: str, what: str) -> None:
+    """``--nan-policy`` of ``estimate`` and ``identify`` (CSV/Parquet logs)."""
+    from ._choices import NAN_POLICIES
+
+    p.add_argument("--nan-policy", choices=NAN_POLICIES, default=default,
+                   help=f"NaN/inf samples in a CSV/Parquet log: {what} (default {default})")
 
 
 def cmd_wind_tunnel(args) -> int:
@@ -533,6 +542,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs/estimate", help="output folder")
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet")
     add_convention_options(p)
+    add_nan_policy_option(p, "coast", "coast: the observer drops them channel by channel and coasts; "
+                          "drop: whole rows dropped; raise: refused")
     add_observer_options(p)
     p.add_argument("--no-figures", action="store_true")
     p.set_defaults(func=cmd_estimate)
@@ -546,6 +557,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="preset or vehicle TOML giving geometry and limits (required for CSV/Parquet); "
                         "its [actuator] table declares the input")
     add_convention_options(p)
+    add_nan_policy_option(p, "drop", "drop: the rows are left out of the fits; raise: refused "
+                          "(coast is the same as drop here)")
     p.add_argument("--input", choices=("omega", "motor_cmd", "pwm", "thrust_sp"), default=None,
                    help="which rotor input to identify the thrust model on (default: what the log has)")
     p.add_argument("--thr-mdl-fac", type=float, default=None, metavar="F",

@@ -6,7 +6,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from aerowrench.errors import LogError
+from aerowrench.errors import LogError, ParameterError
 from aerowrench.io import MeasurementLog, read_log, read_table, write_table
 from aerowrench.sensors import Measurement
 from aerowrench.sim.schema import columns
@@ -118,11 +118,19 @@ def test_nan_rows(tmp_path):
     p = _csv(tmp_path, df)
     with pytest.raises(LogError, match=r"meas_gyro_B_z: 3 row\(s\), first row 5 \(line 7\)") as e:
         read_table(p)
-    assert "t: 1 row(s)" in str(e.value) and "nan_policy='drop'" in str(e.value)
+    assert "t: 1 row(s)" in str(e.value) and "'drop'" in str(e.value) and "--nan-policy" in str(e.value)
+    assert e.value.columns == ["t", "meas_gyro_B_z"]
     log = read_table(p, nan_policy="drop")
     assert len(log) == 46
     assert any("dropped 4 of 50 rows" in w for w in log.meta["warnings"])
     assert np.isnan(log.series["true_f_ext_W_x"]).sum() == 1
+    # coast: only the row without a time goes; the NaN gyro samples stay for the observer to drop
+    log = read_table(p, nan_policy="coast")
+    assert len(log) == 49 and np.isnan(log.gyro_B[:, 2]).sum() == 3
+    assert any("4 of 50 rows" in w and "1 row(s) without a finite t dropped" in w
+               for w in log.meta["warnings"])
+    with pytest.raises(ParameterError, match="nan_policy"):
+        read_table(p, nan_policy="ignore")
 
 
 def test_non_monotonic_time(tmp_path):

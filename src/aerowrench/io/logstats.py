@@ -16,6 +16,7 @@ number per row of it:
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -60,8 +61,14 @@ class Thinned:
 
 
 def robust_sigma(d: np.ndarray) -> np.ndarray:
-    """White-noise sigma per column from first differences ``d`` (N, k): ``1.4826·MAD(d)/√2``."""
-    return 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / math.sqrt(2.0)
+    """White-noise sigma per column from first differences ``d`` (N, k): ``1.4826·MAD(d)/√2``,
+    over each column's finite values (NaN for a column without any)."""
+    if np.isfinite(d).all():
+        return 1.4826 * np.median(np.abs(d - np.median(d, axis=0)), axis=0) / math.sqrt(2.0)
+    d = np.where(np.isfinite(d), d, np.nan)
+    with warnings.catch_warnings():  # an all-NaN column is NaN: the caller says what is missing
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return 1.4826 * np.nanmedian(np.abs(d - np.nanmedian(d, axis=0)), axis=0) / math.sqrt(2.0)
 
 
 class LogScan:

@@ -75,6 +75,10 @@ def sensor_noise_from_log(log) -> SensorParams:
     scan = LogScan.of(log)
     rate = 1.0 / scan.dt_median
     acc, gyr, om = scan.noise_sigmas()
+    for name, v in (("meas_acc_B", acc), ("meas_gyro_B", gyr), ("meas_omega (or the motor commands)", om)):
+        if not math.isfinite(v):
+            raise LogError(f"{name}: no two consecutive finite samples in the log's calibration rows: the "
+                           "sensor's noise cannot be estimated")
     return SensorParams(accel_noise_density=acc / math.sqrt(rate), gyro_noise_density=gyr / math.sqrt(rate),
                         omega_noise=om, name="from-log")
 
@@ -224,8 +228,10 @@ class OfflineResult:
         return list(self.metrics.get("warnings", []))
 
 
-def read_log_declared(path, frame: str | None = None, quat_order: str | None = None):
-    """``read_log`` with the declared conventions (a ULog is NED/FRD, (w, x, y, z) by definition)."""
+def read_log_declared(path, frame: str | None = None, quat_order: str | None = None,
+                      nan_policy: str = "raise"):
+    """``read_log`` with the declared conventions (a ULog is NED/FRD, (w, x, y, z) by definition)
+    and, for CSV/Parquet, the ``nan_policy`` of :func:`aerowrench.io.tabular.log_from_frame`."""
     from . import read_log
 
     path = Path(path)
@@ -234,7 +240,7 @@ def read_log_declared(path, frame: str | None = None, quat_order: str | None = N
             if v is not None and str(v).lower() != native:
                 raise ParameterError(name, f"a PX4 ULog is {native} by definition, got {v!r}")
         return read_log(path)
-    return read_log(path, frame=frame, quat_order=quat_order)
+    return read_log(path, frame=frame, quat_order=quat_order, nan_policy=nan_policy)
 
 
 def resolve_actuator(spec):
@@ -274,7 +280,7 @@ FIGURE_ROWS = 20_000
 def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: ObserverConfig | None = None,
                  fmt: str = "parquet", figures: bool = True, chunk_rows: int | None = None,
                  keep_rows: int = KEEP_ROWS, *, frame: str | None = None,
-                 quat_order: str | None = None) -> OfflineResult:
+                 quat_order: str | None = None, nan_policy: str = "coast") -> OfflineResult:
     """Run the observer over a flight log and (optionally) write the results.
 
     Parameters
@@ -297,6 +303,10 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
         from at most about :data:`FIGURE_ROWS` rows).
     frame, quat_order : str, optional
         The log's declared conventions (CSV/Parquet; see :mod:`aerowrench.io.tabular`).
+    nan_policy : {"coast", "drop", "raise"}
+        Non-finite samples in a CSV/Parquet log's required columns: kept for the observer's
+        validity layer, which drops them channel by channel and coasts (default), whole rows
+        dropped, or refused (:data:`aerowrench.io.tabular.NAN_POLICIES`).
 
     A vehicle file's ``[actuator]`` table turns the log's motor commands, PWM or thrust setpoint
     into the equivalent rotor speeds (:func:`aerowrench.io.tabular.apply_actuator_model`; the motor
@@ -322,14 +332,14 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
         # one parse: pass 1 (calibration) spools the validated blocks, pass 2 (observer) reads them back
         spool = BlockSpool()
         log = LogScan()
-        for _, blk in table_blocks(path, rows, frame=frame, quat_order=quat_order):
+        for _, blk in table_blocks(path, rows, frame=frame, quat_order=quat_order, nan_policy=nan_policy):
             blk = apply_actuator_model(blk, veh, act)
             log.add(blk)
             spool.put(blk)
             del blk
         blocks = spool.__iter__
     else:
-        full, info = read_log_declared(path, frame, quat_order)
+        full, info = read_log_declared(path, frame, quat_order, nan_policy)
         veh = resolve_vehicle(vehicle, info)
         full = apply_actuator_model(full, veh, act)
         log, spool = LogScan.of(full), None
@@ -458,7 +468,8 @@ class IdentifyOutput:
 
 
 def identify_log(path, out: Path, mass: float | None = None, *, vehicle=None, frame: str | None = None,
-                 quat_order: str | None = None, actuator=None, figures: bool = True) -> IdentifyOutput:
+                 quat_order: str | None = None, nan_policy: str = "drop", actuator=None,
+                 figures: bool = True) -> IdentifyOutput:
     """Identify a log's vehicle (thrust model and curve, motor lag, drag, torque bias, inertia) and write
     a vehicle TOML file (plus ``<out>.fit.png``, the fit report, with ``figures``).
 
@@ -474,12 +485,15 @@ def identify_log(path, out: Path, mass: float | None = None, *, vehicle=None, fr
         file's ``[actuator]`` table declares the input, PWM range and curve shape.
     frame, quat_order : str, optional
         The log's declared conventions (CSV/Parquet).
+    nan_policy : {"drop", "raise", "coast"}
+        Rows of a CSV/Parquet log with non-finite samples in required columns: left out of the fits
+        (``"coast"`` is the same here), or refused.
     actuator : ActuatorModel, optional
         Overrides the vehicle file's actuator table (e.g. ``ActuatorModel.px4(THR_MDL_FAC)``).
     """
     from .identify import fit_figure, identify, write_vehicle_file
 
-    log, info = read_log_declared(path, frame, quat_order)
+    log, info = read_log_declared(path, frame, quat_order, "drop" if nan_policy == "coast" else nan_policy)
     if vehicle is not None:
         veh = resolve_vehicle(vehicle, info)
         if actuator is None:

@@ -89,8 +89,11 @@ Validation and policies
   rejected (``nan_policy="raise"``, the default) with a :class:`LogError`
   naming each column, how many rows and the first one; with
   ``nan_policy="drop"`` those rows are dropped and the count recorded in
-  ``meta["warnings"]``. Non-finite values in optional columns (power,
-  comparison series) are kept;
+  ``meta["warnings"]``; with ``nan_policy="coast"`` (what ``estimate`` uses) the
+  non-finite samples are kept for the observer's validity layer, which drops
+  them channel by channel and coasts over them (only rows whose ``t`` is not
+  finite are dropped), with the counts in ``meta["warnings"]``. Non-finite
+  values in optional columns (power, comparison series) are kept;
 - time must be strictly increasing (checked after dropping rows) ->
   otherwise :class:`LogError` naming ``t`` and the first offending row;
 - quaternions are normalised when their norm is off by more than 1e-9 (count
@@ -117,7 +120,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from .._choices import ESTIMATORS, FRAMES, QUAT_ORDERS
+from .._choices import ESTIMATORS, FRAMES, NAN_POLICIES, QUAT_ORDERS
 from ..atomic import atomic_path
 from ..errors import LogError, ParameterError
 from ..sensors import Measurement
@@ -132,6 +135,7 @@ __all__ = [
     "ESTIMATORS",
     "FRAMES",
     "QUAT_ORDERS",
+    "NAN_POLICIES",
     "apply_actuator_model",
     "check_gravity",
 ]
@@ -539,8 +543,8 @@ def log_from_frame(
         count and first row), time not strictly increasing, no rows, a gravity
         direction that contradicts the declared frame.
     """
-    if nan_policy not in ("raise", "drop"):
-        raise ParameterError("nan_policy", f"must be 'raise' or 'drop', got {nan_policy!r}")
+    if nan_policy not in NAN_POLICIES:
+        raise ParameterError("nan_policy", f"must be one of {', '.join(NAN_POLICIES)}, got {nan_policy!r}")
     where = str(source)
     meta = dict(meta or {})
     warnings: list[str] = list(meta.get("warnings", []))
@@ -669,26 +673,43 @@ def log_from_frame(
 
     # NaN policy ----------------------------------------------------------
     bad_rows = np.zeros(len(df), dtype=bool)
-    reports = []
+    found: dict[tuple, list[str]] = {}  # (count, first row) -> columns
     for c in req_cols:
         nf = ~np.isfinite(data[c])
         if nf.any():
-            i = int(np.flatnonzero(nf)[0])
-            reports.append(f"{c}: {int(nf.sum())} row(s), first {_row_label(i, _line_offset)}")
+            found.setdefault((int(nf.sum()), int(np.flatnonzero(nf)[0])), []).append(c)
             bad_rows |= nf
+    # one entry per sensor where its columns agree (a dropout takes every column of a row)
+    reports = []
+    for (n_bad, i), cols in found.items():
+        groups: dict[str, list[str]] = {}
+        for c in cols:
+            groups.setdefault(c.rsplit("_", 1)[0] if c.startswith("meas_") else c, []).append(c)
+        names = [f"{b}_*" if len(g) > 1 else g[0] for b, g in groups.items()]
+        reports.append(f"{', '.join(names)}: {n_bad} row(s), first {_row_label(i, _line_offset)}")
     if reports:
         if nan_policy == "raise":
             err = LogError(
                 f"{where}: NaN/inf samples in required columns ({'; '.join(reports)}); "
-                f"{int(bad_rows.sum())} of {len(df)} rows affected. Pass nan_policy='drop' "
-                "to drop those rows"
+                f"{int(bad_rows.sum())} of {len(df)} rows affected. Pass nan_policy='coast' "
+                "(the observer drops them channel by channel) or 'drop' (whole rows); on the command "
+                "line --nan-policy"
             )
-            err.columns = [r.split(":")[0] for r in reports]
+            err.columns = [c for cols in found.values() for c in cols]
             raise err
-        warnings.append(
-            f"dropped {int(bad_rows.sum())} of {len(df)} rows with NaN/inf in required columns "
-            f"({'; '.join(reports)})"
-        )
+        if nan_policy == "coast":
+            bad_t = ~np.isfinite(data["t"])
+            warnings.append(
+                f"{int(bad_rows.sum())} of {len(df)} rows with NaN/inf in required columns "
+                f"({'; '.join(reports)}): the observer drops those samples and coasts"
+                + (f"; {int(bad_t.sum())} row(s) without a finite t dropped" if bad_t.any() else "")
+            )
+            bad_rows = bad_t
+        else:
+            warnings.append(
+                f"dropped {int(bad_rows.sum())} of {len(df)} rows with NaN/inf in required columns "
+                f"({'; '.join(reports)})"
+            )
     keep = ~bad_rows
     if not keep.any():
         raise LogError(f"{where}: no rows left after dropping NaN/inf rows")
@@ -720,7 +741,7 @@ def log_from_frame(
     omega = stack([f"meas_omega_{i}" for i in om_idx]) if om_idx else None
 
     q = arrays["q_WB"]
-    nq = np.linalg.norm(q, axis=1)
+    nq = np.linalg.norm(q, axis=1)  # a non-finite row (nan_policy "coast") passes as it is
     far = np.abs(nq - 1.0) > 0.1
     if far.any():
         i = int(np.flatnonzero(far)[0])
@@ -909,8 +930,8 @@ def read_table(
     ----------
     path : str or Path
         ``.csv`` or ``.parquet`` / ``.pq`` file.
-    nan_policy : {"raise", "drop"}
-        What to do with rows that have NaN/inf in a required column.
+    nan_policy : {"raise", "drop", "coast"}
+        What to do with rows that have NaN/inf in a required column (:data:`NAN_POLICIES`).
     allow_missing_position : bool
         Accept a log without position/velocity columns (p_W, v_W become NaN;
         only the acceleration-based and hybrid estimators can run).
