@@ -138,3 +138,57 @@ def test_csv_with_one_huge_cell_still_detects_its_contact(tmp_path):
     est = off[["est_f_ext_W_x", "est_f_ext_W_y", "est_f_ext_W_z"]].to_numpy()
     assert np.abs(est).max() < 10.0
     assert (flag == on.det_chi2_flag.to_numpy()).mean() > 0.99
+
+
+def test_csv_with_nan_cells_coasts_over_them(tmp_path):
+    """A simulated impulse-contact run exported as CSV with empty cells: one accelerometer sample, and
+    every column but t over 0.3 s (a logger dropout) well before the contact. ``estimate`` keeps the
+    rows (the default ``coast``): the dropped samples are counted per channel exactly, the estimate is
+    invalid over the gap only, the contact is detected at its onset and the flags agree with the
+    clean export's on 99 % of the samples; ``raise`` refuses the log, ``drop`` drops whole rows."""
+    from aerowrench.errors import LogError
+    from aerowrench.experiments.runner import run_scenario
+
+    o = run_scenario("exp6_impulse_hover", None)
+    on = o.result.log
+    df = on[[c for c in on.columns if c == "t" or c.startswith("meas_")]].copy()
+    meas = [c for c in df.columns if c.startswith("meas_") and not c.startswith("meas_power")]
+    t = df.t.to_numpy()
+    onset = o.result.info["contact_onsets"][0]
+    i0 = int(np.searchsorted(t, onset - 2.0))
+    df.loc[i0 - 50, "meas_acc_B_y"] = np.nan
+    df.loc[i0:i0 + 29, meas] = np.nan  # 30 samples at 100 Hz
+    p = tmp_path / "flight.csv"
+    df.to_csv(p, index=False)
+    cfg = o.result.info["observer_config"]
+    res = estimate_log(p, vehicle="seed", observer=cfg, figures=False)
+    d = res.metrics["dropped_samples"]
+    assert d["acc"] == 31 and d["gyro"] == d["omega"] == d["pos"] == d["vel"] == d["att"] == 30
+    assert any("coasts" in w for w in res.metrics["warnings"])
+    off = res.log
+    valid = off.est_valid.to_numpy()
+    assert not valid[i0 + 10:i0 + 30].any() and valid[i0 + 30 + int(2.0 / cfg.gains.k_f[0] / 0.01):].all()
+    flag = off.det_chi2_flag.to_numpy()
+    assert flag[(t >= onset) & (t < onset + 0.1)].any()
+    assert not flag[t < onset - 0.1].any()
+    assert (flag == on.det_chi2_flag.to_numpy()).mean() > 0.99
+    with pytest.raises(LogError, match="--nan-policy"):
+        estimate_log(p, vehicle="seed", observer=cfg, figures=False, nan_policy="raise")
+    dropped = estimate_log(p, vehicle="seed", observer=cfg, figures=False, nan_policy="drop")
+    assert dropped.metrics["samples"] == len(df) - 31
+
+
+def test_gyro_dropout_during_a_pushing_contact_keeps_the_attitude():
+    """A 2 N push at an arm tip (0.5 N·m) and the gyro out for 0.5 s during it: the controller takes the
+    body rates from the attitude's change (a held rate leaves it no damping: 34 m off and 23 rad/s
+    that way), so the vehicle stays within 0.25 m (0.21 m measured; 0.12 m without the dropout), its
+    rates within 2 rad/s (1.6 measured; 0.9 without)."""
+    push = PointForce((0.0, -2.0, 0.0), (0.0, 0.25, 0.0), Box(2.0, 5.0), kind="contact")
+    cfg = SimConfig(duration=7.0, observer=ObserverConfig(k_f=K), controller_gains=GAINS,
+                    sensors=REALISTIC, seed=1, faults=(SensorFault("gyro", "dropout", 3.0, 0.5),))
+    L = simulate(SEED, Hover((0.0, 0.0, -1.0)), [push], cfg).log
+    e = np.linalg.norm(L[["true_p_W_x", "true_p_W_y", "true_p_W_z"]].to_numpy() - [0.0, 0.0, -1.0], axis=1)
+    w = np.linalg.norm(L[["true_w_B_x", "true_w_B_y", "true_w_B_z"]].to_numpy(), axis=1)
+    t = L.t.to_numpy()
+    assert e.max() < 0.25
+    assert w[(t > 3.0) & (t < 3.6)].max() < 2.0

@@ -120,7 +120,13 @@ def test_compiled_equals_step_with_wind(windy, estimator, method):
     ref, st = _agree(_observer(estimator, method, arm_time=0.5, power_test=True),
                      _observer(estimator, method, arm_time=0.5, power_test=True), windy)
     assert st["dropped_samples"]["power"] >= 20
-    assert np.abs(ref["est_wind_W_x"][-50:]).max() > 0.5  # the filter has moved off calm air
+    # the filter has moved off calm air (towards -2.6 m/s; the powers alone are slow: 0.47 m/s measured)
+    assert np.abs(ref["est_wind_W_x"][-50:]).max() > (0.4 if method == "power" else 0.5)
+    if method == "fusion":
+        # a rotor beyond the model's speeds (samples 120-125) gives its power no say either: the wind
+        # stays at the true 3 m/s (3.14 measured at most), where those powers once drove it to 25-63 m/s
+        w = np.stack([ref[f"est_wind_W_{c}"] for c in "xyz"], axis=1)[windy["t"] > 0.5]
+        assert np.linalg.norm(w, axis=1).max() < 3.3
 
 
 @pytest.mark.parametrize("wind", [None, "fusion"])

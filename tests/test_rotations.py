@@ -25,6 +25,7 @@ from aerowrench.rotations import (
     quat_from_rpy,
     quat_mul,
     quat_normalize,
+    quat_rate,
     quat_rotate,
     quat_to_rotmat,
     rotmat_to_quat,
@@ -219,3 +220,21 @@ def test_quat_exp_small_angle_limit(phi):
     q = quat_exp(phi)
     assert abs(np.linalg.norm(q) - 1.0) < TOL
     np.testing.assert_allclose(q[1:], 0.5 * phi, atol=1e-20)
+
+
+@given(unit_quat(), arrays(np.float64, 3, elements=st.floats(-3.0, 3.0)), st.floats(1e-3, 0.1))
+def test_quat_rate_inverts_the_exponential_step(q0, w, dt):
+    """quat_rate(q0, q0 ⊗ exp(w dt), dt) = w for rotations of less than π (|w| ≤ 5.2 rad/s over at
+    most 0.1 s: under 0.52 rad), also with the second quaternion's sign flipped (the same rotation)."""
+    q1 = quat_mul(q0, quat_exp(w * dt))
+    np.testing.assert_allclose(quat_rate(q0, q1, dt), w, atol=1e-9 / dt)
+    np.testing.assert_allclose(quat_rate(q0, -q1, dt), w, atol=1e-9 / dt)
+
+
+def test_quat_rate_broadcasts_and_has_an_exact_small_angle_limit():
+    q0 = quat_from_rpy(np.array([[0.1, 0.2, 0.3], [-0.4, 0.0, 2.0]]))
+    w = np.array([[1e-13, 0.0, 0.0], [0.5, -0.2, 0.1]])
+    got = quat_rate(q0, quat_mul(q0, quat_exp(w * 0.01)), 0.01)
+    assert got.shape == (2, 3)
+    np.testing.assert_allclose(got, w, atol=1e-10)
+    np.testing.assert_allclose(quat_rate(q0[0], q0[0], 0.01), np.zeros(3), atol=1e-12)

@@ -1153,8 +1153,8 @@ OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "
              "pending": 24, "wind_pending": 25, "has_aero": 26, "aero": 27, "valid": 33,
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
              "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47, "c_hold_W": 48, "c_n": 51,
-             "c_gated": 52}
-OBS_STATE_SIZE = 53
+             "c_gated": 52, "prev_gyro": 53}
+OBS_STATE_SIZE = 56
 #: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
 OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
@@ -1356,6 +1356,20 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 held_pw = True
                 for i in range(n):
                     h_pw[i] = PW[k, i] if ok[6] else last_val[6, i]
+            if present[1] and not ok[1] and ok[5] and S[35] > 0.5 and 0.0 < t_raw - S[36] <= fp[9]:
+                # the body rates from the attitude's change: log(q_prev* ⊗ q) / dt, the shorter way
+                dq_t = t_raw - S[36]
+                a0, a1, a2, a3 = S[37], -S[38], -S[39], -S[40]
+                b0, b1, b2, b3 = Q[k, 0], Q[k, 1], Q[k, 2], Q[k, 3]
+                d0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+                d1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+                d2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+                d3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+                if d0 < 0.0:
+                    d0, d1, d2, d3 = -d0, -d1, -d2, -d3
+                sv = math.sqrt(d1 * d1 + d2 * d2 + d3 * d3)
+                kk = 2.0 * math.atan2(sv, d0) / sv if sv > 1e-12 else 2.0
+                h_gyr[0], h_gyr[1], h_gyr[2] = kk * d1 / dq_t, kk * d2 / dq_t, kk * d3 / dq_t
             if not all_ok and not ok[5] and S[35] > 0.5 and last_has[1]:
                 # the attitude coasts on the gyro: q <- q_prev ⊗ exp(w dt)
                 dq_t = t_raw - S[36]
@@ -1403,7 +1417,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 tm3 += w2 * A[3, i]
         # a rotor at its lowest speed is an allocation at its limit only in flight
         saturated = hi >= fp[25] or (lo <= fp[26] and om2 >= fp[47])
-        model_valid = hi <= fp[27]
+        rotors_in_model = hi <= fp[27]
+        model_valid = rotors_in_model
         if model_valid and wind_mode and held:
             vr2 = 0.0
             for i in range(3):
@@ -1422,7 +1437,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 _obs_forget_known(S)
             if held and ok[2] and ok[4] and ok[5]:
                 use_force = ok[0] and in_domain  # outside the domain the force says nothing of the air
-                use_power = ok[6] if has_pw else True
+                # a rotor beyond the model's speeds: its power says nothing either
+                use_power = (ok[6] if has_pw else True) and rotors_in_model
                 # the wind tracked during contact: past the flag's first window the contact is a
                 # known force c (S[48:51], world), the mean remainder over that window, then following it
                 track = fp[68] > 0.5 and contact and use_force
@@ -1726,9 +1742,13 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         if held:
             for i in range(4):
                 S[37 + i] = h_q[i]
+            for i in range(3):
+                S[53 + i] = h_gyr[i]
         else:
             for i in range(4):
                 S[37 + i] = Q[k, i]
+            for i in range(3):
+                S[53 + i] = GYR[k, i]
         counts[8] += coasting
         counts[9] += not valid
         counts[10] += saturated

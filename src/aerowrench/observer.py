@@ -57,7 +57,7 @@ from ._memo import IdentityMemo, Memo
 from .errors import ParameterError, ScenarioError
 from .estimation.wind import WindEstimator, WindEstimatorParams, WindState
 from .estimation.wrench import EstimatorGains, EstimatorState, estimator_update, initial_state
-from .rotations import quat_exp, quat_mul, quat_to_rotmat
+from .rotations import quat_exp, quat_mul, quat_rate, quat_to_rotmat
 from .sensors import SENSOR_PRESETS, Measurement, SensorParams
 from .vehicle import VehicleParams, rotor_wrench
 
@@ -817,7 +817,8 @@ class Observer:
         # the sample's domain: rotors at a limit, the models outside their range (airspeed from the
         # wind estimated so far)
         om = held.omega if held is not None else np.zeros(self.vehicle.n_rotors)
-        saturated, model_valid = self._domain(om, held, None if st.wind is None else st.wind.x[:3])
+        saturated, rotors_in_model, model_valid = self._domain(
+            om, held, None if st.wind is None else st.wind.x[:3])
         in_domain = model_valid and not (saturated and self._saturation_disarms)
         # 1. wind and the model's aerodynamic wrench (the filter only predicts over dropped samples;
         #    outside the domain the force says nothing about the air)
@@ -836,7 +837,8 @@ class Observer:
                          and c_n >= self._release_n else None)
                 wind_state, wo = we.step(st.wind, held, wind_pending, wind_gate, hold=c_gated,
                                          use_force=use_force,
-                                         use_power=ok.get("power", True),
+                                         # a rotor beyond the model's speeds: its power says nothing either
+                                         use_power=ok.get("power", True) and rotors_in_model,
                                          converging=t - t0 < self._det.arm_time or reacquiring,
                                          adapt=(t - t0 >= self._det.arm_time and not saturated
                                                 and t >= st.reacquire_until + self._det.arm_time
@@ -1001,18 +1003,19 @@ class Observer:
                          and float(dm @ dm) <= self._release_torque_keep2 * cm2
                          and not any(h[4] for h in history))
 
-    def _domain(self, omega, held: Measurement | None, wind_W) -> tuple[bool, bool]:
-        """(saturated, model_valid) of one sample's accepted rotor speeds and estimated airspeed."""
+    def _domain(self, omega, held: Measurement | None, wind_W) -> tuple[bool, bool, bool]:
+        """(saturated, rotors within the model's speeds, model_valid: those and the estimated airspeed
+        within its range) of one sample's accepted rotor speeds and estimated airspeed."""
         om = np.abs(np.asarray(omega, dtype=float))
         hi, lo = float(om.max()), float(om.min())
         # a rotor at its lowest speed is an allocation at its limit only in flight (the rotors carry
         # half the weight or more); on the ground the rotors idle unevenly
         saturated = hi >= self._sat_hi or (lo <= self._sat_lo and float(om @ om) >= self._flying_omega2)
-        model_valid = hi <= self._model_omega_max
+        rotors_in_model = model_valid = hi <= self._model_omega_max
         if model_valid and wind_W is not None and held is not None and held.v_W is not None:
             v_r = np.asarray(held.v_W, dtype=float) - wind_W
             model_valid = float(v_r @ v_r) <= self._airspeed_max ** 2
-        return saturated, model_valid
+        return saturated, rotors_in_model, model_valid
 
     def _held(self, meas: Measurement, ok: dict, last: dict) -> Measurement | None:
         """The sample with each rejected channel replaced by its last accepted value (zero-order hold,
@@ -1035,6 +1038,13 @@ class Observer:
             else:
                 vals[fld] = getattr(meas, fld)  # not read by any stage
         prev = self.held_measurement
+        if not ok.get("gyro", True) and ok.get("att", False) and prev is not None:
+            # the body rates from the attitude's change: the controller keeps its damping over a gyro
+            # dropout (a held rate is no rate feedback at all)
+            dt = meas.t - prev.t
+            if 0.0 < dt <= self.config.validity.max_gap:
+                vals["gyro_B"] = quat_rate(np.asarray(prev.q_WB, dtype=float),
+                                           np.asarray(meas.q_WB, dtype=float), dt)
         if not ok.get("att", True) and prev is not None and "gyro" in last:
             # the attitude coasts on the gyro (body rates, FRD): q <- q ⊗ exp(w dt)
             dt = meas.t - prev.t

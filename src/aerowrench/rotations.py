@@ -191,6 +191,20 @@ def quat_exp(phi: np.ndarray) -> np.ndarray:
     return np.concatenate([np.cos(half), k * phi], axis=-1)
 
 
+def quat_rate(q0: np.ndarray, q1: np.ndarray, dt: float) -> np.ndarray:
+    """Body rates (rad/s, body frame) that turn ``q0`` into ``q1`` in ``dt`` (s), the shorter way:
+    ``log(q0* ⊗ q1) / dt``, the inverse of ``q1 = q0 ⊗ quat_exp(w dt)``.
+    (w, x, y, z) quaternions (..., 4) -> (..., 3)."""
+    dq = quat_mul(quat_conj(np.asarray(q0, dtype=float)), np.asarray(q1, dtype=float))
+    dq = np.where(dq[..., :1] < 0.0, -dq, dq)  # q and -q: the same rotation
+    v = dq[..., 1:]
+    s = np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = 2.0 * np.arctan2(s, dq[..., :1])
+    # angle/s written so the small-angle limit (2) is exact
+    k = np.where(s > 1e-12, angle / np.where(s > 1e-12, s, 1.0), 2.0)
+    return k * v / dt
+
+
 def to_scipy(q: np.ndarray) -> Rotation:
     """scipy ``Rotation`` of (w, x, y, z) quaternions (scipy itself is scalar-last)."""
     from scipy.spatial.transform import Rotation

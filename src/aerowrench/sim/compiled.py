@@ -59,6 +59,7 @@ _CH = {"acc": 0, "gyro": 1, "omega": 2, "pos": 3, "vel": 4, "att": 5, "power": 6
 _KINDS = {"nan": 0, "dropout": 1, "spike": 2, "stuck": 3}
 #: compile-time constants of the observer kernel's layouts
 _PREV_Q = _k.OBS_STATE["prev_q"]
+_PREV_GYRO = _k.OBS_STATE["prev_gyro"]
 _VALID = _k.OBS_OUT["valid"]
 _OBS_N = _k.OBS_OUT_SIZE
 #: slots of the packed parameters
@@ -484,7 +485,7 @@ def _one(b, K, S, X, OMG, VI, VP, VJ, VJI, VR, VS, VA, VD, FW, FB, PB, MB, MC, I
                 held = False
         S = OS[b]
         for i in range(3):
-            hg[i] = LV[b, 1, i] if (held and LH[b, 1]) else mGYR[0, i]
+            hg[i] = S[_PREV_GYRO + i] if held else mGYR[0, i]  # over a dropout: from the attitude
             hp[i] = LV[b, 3, i] if (held and LH[b, 3]) else mPOS[0, i]
             hv[i] = LV[b, 4, i] if (held and LH[b, 4]) else mVEL[0, i]
         for i in range(4):
