@@ -291,7 +291,9 @@ def test_unknown_estimator_name_raises():
 @pytest.mark.parametrize(
     "kw, field",
     [(dict(k_f=0.0), "k_f"), (dict(k_f=-2.0), "k_f"), (dict(k_m=(6.0, 0.0, 6.0)), "k_m"),
-     (dict(k_m=float("inf")), "k_m"), (dict(k_f=float("nan")), "k_f")],
+     (dict(k_m=float("inf")), "k_m"), (dict(k_f=float("nan")), "k_f"),
+     # a settling time 2/K of 2e6 s: no contact estimator, and windows spanning 2/K without bound
+     (dict(k_f=1e-6), "k_f"), (dict(k_m=(6.0, 6.0, 0.005)), "k_m")],
 )
 def test_invalid_gains_raise(kw, field):
     with pytest.raises(ParameterError) as ei:

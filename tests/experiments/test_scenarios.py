@@ -86,6 +86,7 @@ def test_good_scenario_loads(tmp_path):
         (GOOD.replace("duration = 2.0", "duration = -2.0"), "sim.duration"),
         (GOOD.replace("duration = 2.0", 'duration = "2 s"'), "sim.duration"),
         (GOOD.replace("[sim]", "[sim]\nspeed = 3"), "sim.speed: unknown field"),
+        (GOOD.replace("[sim]", "[sim]\nk_f = 1e-6"), "sim.k_f"),  # 2/K = 2e6 s
         (GOOD.replace('type = "hover"', 'type = "circle"'), "trajectory"),
         (GOOD.replace('[sim]', '[sim]\nestimator = "kalman"'), "unknown estimator 'kalman'"),
         (GOOD.replace('vector = [1.0, 0.0, 0.0]', 'vector = [1.0, 0.0]'), "disturbance.0.vector"),
@@ -119,3 +120,19 @@ def test_wind_estimation_adapt_reaches_the_observer():
         update={"adapt": True, "adapt_drag": True})})
     p = on.build_observer().wind.params(1 / 3600)
     assert p.adapt is True and p.adapt_drag is True
+
+
+def test_fault_sections_reach_the_run(tmp_path):
+    """``[[fault]]`` tables become the run's sensor faults: a 0.2 s gyro dropout at 100 Hz is 20 dropped
+    gyro samples and nothing else; an unknown channel or a negative start names the field."""
+    from aerowrench.experiments.runner import run_scenario
+    from aerowrench.sensors import SensorFault
+
+    text = GOOD + '\n[[fault]]\nchannel = "gyro"\nkind = "dropout"\nstart = 1.2\nduration = 0.2\n'
+    sc = load_scenario(_write(tmp_path, text))
+    assert sc.build_config().faults == (SensorFault("gyro", "dropout", 1.2, 0.2),)
+    m = run_scenario(_write(tmp_path, text), None).result.metrics
+    assert m["dropped_samples"]["gyro"] == 20 and sum(m["dropped_samples"].values()) == 20
+    for bad, needle in (('channel = "gyro"', 'channel = "baro"'), ("start = 1.2", "start = -1.0")):
+        with pytest.raises(ScenarioError, match="fault.0." + ("channel" if "baro" in needle else "start")):
+            load_scenario(_write(tmp_path, text.replace(bad, needle)))

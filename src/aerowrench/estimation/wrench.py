@@ -55,10 +55,19 @@ __all__ = [
 
 
 
+#: the smallest gain (1/s): a settling time 2/K of at most 200 s. Below it the estimate would
+#: follow no contact, and the windows that span 2/K (release, re-arm) would grow without bound.
+MIN_GAIN = 0.01
+
+
 def _gain3(name: str, v) -> tuple[float, float, float]:
     a = np.broadcast_to(np.asarray(v, dtype=float), (3,))
     if not np.all(np.isfinite(a)) or np.any(a <= 0):
         raise ParameterError(f"EstimatorGains.{name}", f"must be finite and > 0, got {v!r}")
+    if np.any(a < MIN_GAIN):
+        raise ParameterError(f"EstimatorGains.{name}",
+                             f"must be at least {MIN_GAIN} 1/s (a settling time 2/K of at most "
+                             f"{2.0 / MIN_GAIN:g} s), got {v!r}")
     return tuple(float(x) for x in a)
 
 
@@ -69,9 +78,9 @@ class EstimatorGains:
     Parameters
     ----------
     k_f : float or 3 floats
-        Force gain per world axis (1/s). Seed: 2.
+        Force gain per world axis (1/s), at least :data:`MIN_GAIN`. Seed: 2.
     k_m : float or 3 floats
-        Torque gain per body axis (1/s). Seed: 6.
+        Torque gain per body axis (1/s), at least :data:`MIN_GAIN`. Seed: 6.
     """
 
     k_f: float | tuple[float, float, float] = 2.0

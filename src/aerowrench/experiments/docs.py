@@ -54,6 +54,9 @@ SECTIONS: tuple[tuple[str, type[BaseModel], str], ...] = (
     ("[[disturbance]] type = \"payload\"", s.PayloadSpec,
      "A mass attached at a body point between `start` and `end` (its weight, and the torque of "
      "its offset)."),
+    ("[[fault]]", s.FaultSpec,
+     "A sensor fault injected into the measurements (the truth is untouched): the observer's validity "
+     "layer drops what no sensor can read and coasts over it, and the summary counts the dropped samples."),
     ("profile item type = \"constant\"", s.ConstantP, "Gain `value` at all times."),
     ("profile item type = \"box\"", s.BoxP, "Gain 1 from `start` to `end`, 0 elsewhere."),
     ("profile item type = \"pulse\"", s.PulseP, "A half-sine pulse of peak 1."),
@@ -94,6 +97,7 @@ NOTES: dict[tuple[str, str], str] = {
     ("Scenario", "controller"): "[`[controller]`](#controller)",
     ("Scenario", "trajectory"): "`[trajectory]`, one of the trajectory tables below, chosen by `type`",
     ("Scenario", "disturbance"): "`[[disturbance]]`, any number, each chosen by `type`",
+    ("Scenario", "fault"): "`[[fault]]`, any number: sensor faults injected into the measurements",
     ("Scenario", "wind"): "[`[wind]`](#wind); absent: still air",
     ("Scenario", "wind_estimation"): "[`[wind_estimation]`](#wind_estimation); absent: none",
     ("Scenario", "checks"): "[`[checks]`](#checks)",
@@ -184,6 +188,7 @@ NOTES: dict[tuple[str, str], str] = {
     ("PayloadSpec", "start"): "s",
     ("PayloadSpec", "end"): "s",
     ("PayloadSpec", "note"): "free text",
+    ("FaultSpec", "note"): "free text",
     ("ChecksSpec", "no_detection_before_onset"): "no contact flagged before the first disturbance",
     ("ChecksSpec", "max_false_alarms"): "most false-alarm events allowed",
     ("WorldSpec", "wall"): "[`[[world.wall]]`](#worldwall)",

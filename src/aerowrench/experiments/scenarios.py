@@ -22,10 +22,10 @@ from .._files import read_toml_file
 from ..control import trajectories as traj
 from ..control.tracking import ControllerGains
 from ..errors import ParameterError, ScenarioError
-from ..estimation.wrench import ESTIMATORS
+from ..estimation.wrench import ESTIMATORS, MIN_GAIN
 from ..observer import ObserverConfig, _load_aero_model
 from ..plant import disturbances as dist
-from ..sensors import SENSOR_PRESETS
+from ..sensors import FAULT_CHANNELS, FAULT_KINDS, SENSOR_PRESETS, SensorFault
 from ..sim.harness import SimConfig
 from ..vehicle import PRESETS, VehicleParams, get_preset, replace
 
@@ -98,8 +98,8 @@ class SimSpec(_M):
     sensors: str = "realistic"
     seed: int = 0
     compensate: bool = True
-    k_f: float = Field(2.0, gt=0, description="1/s")
-    k_m: float = Field(6.0, gt=0, description="1/s")
+    k_f: float = Field(2.0, ge=MIN_GAIN, description="1/s (settling time 2/K at most 200 s)")
+    k_m: float = Field(6.0, ge=MIN_GAIN, description="1/s (settling time 2/K at most 200 s)")
     initial_position: Vec3 | None = None
     false_alarm_rate: float = Field(1.0 / 3600.0, gt=0, description="1/s")
 
@@ -284,6 +284,27 @@ class PayloadSpec(_M):
 DisturbanceSpec = Annotated[ForceSpec | TorqueSpec | PayloadSpec, Field(discriminator="type")]
 
 
+class FaultSpec(_M):
+    """A sensor fault injected into the measurements (``[[fault]]``;
+    :class:`~aerowrench.sensors.SensorFault`)."""
+
+    channel: str = Field(description=f"one of {', '.join(FAULT_CHANNELS)}")
+    kind: str = Field(description="nan: one NaN sample; dropout: no data for `duration`; spike: one "
+                      "sample × `factor`; stuck: the value at `start` repeated for `duration`")
+    start: float = Field(ge=0, description="s")
+    duration: float = Field(0.0, ge=0, description="s (dropout, stuck)")
+    factor: float = Field(1e6, description="spike: the sample multiplied by this")
+    note: str = ""
+
+    @field_validator("channel", "kind")
+    @classmethod
+    def _known(cls, v, info):
+        known = FAULT_CHANNELS if info.field_name == "channel" else FAULT_KINDS
+        if v not in known:
+            raise ValueError(f"unknown {info.field_name} {v!r}; known: {', '.join(known)}")
+        return v
+
+
 class ChecksSpec(_M):
     recover_by: float | None = Field(None, gt=0, description="s: back within 5 cm and staying")
     detect_within: float | None = Field(None, gt=0, description="s after each contact onset")
@@ -404,6 +425,7 @@ class Scenario(_M):
     controller: ControllerSpec = ControllerSpec()
     trajectory: TrajectorySpec = HoverSpec(type="hover")
     disturbance: list[DisturbanceSpec] = []
+    fault: list[FaultSpec] = []
     wind: WindSpec | None = None
     wind_estimation: WindEstimationSpec | None = None
     checks: ChecksSpec = ChecksSpec()
@@ -619,6 +641,7 @@ class Scenario(_M):
             duration=s.duration, dt_physics=s.dt_physics, dt_control=s.dt_control, observer=obs,
             controller_gains=cg, sensors=SENSOR_PRESETS[s.sensors],
             seed=s.seed if seed is None else seed, initial_position=s.initial_position,
+            faults=tuple(SensorFault(f.channel, f.kind, f.start, f.duration, f.factor) for f in self.fault),
         )
         kw.update(overrides)
         try:
