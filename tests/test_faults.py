@@ -32,6 +32,9 @@ GAINS = ControllerGains(kp=(4.0, 4.0, 4.0), kv=(5.0, 5.0, 8.0), kR=(400.0, 400.0
 K = 5.0
 SAMPLE = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "sample_px4_events.ulg"
 EXPECTED_DROPS = {"nan": 1, "spike": 1, "dropout": 50, "stuck": 0}  # 0.5 s at 100 Hz
+# a stuck accelerometer or gyro is dropped once it has read the same for longer than 0.05 s: from the
+# seventh of its 50 samples (3.06 s) on; the state estimate's channels and the rotor speeds may repeat
+STUCK_IMU_DROPS = 44
 
 
 def _run(faults, push=True, duration=5.0, **kw):
@@ -56,8 +59,9 @@ def test_fault_is_survived_and_counted(channel, kind):
     after = t >= end + 2.0 / K
     assert np.abs(L.est_f_ext_W_x.to_numpy()[after] - 1.0).max() < 0.05
     assert np.abs(L.true_p_W_x.to_numpy()).max() < 0.3, "the vehicle keeps its position"
-    assert r.metrics["dropped_samples"][channel] == EXPECTED_DROPS[kind]
-    assert sum(r.metrics["dropped_samples"].values()) == EXPECTED_DROPS[kind]
+    expected = STUCK_IMU_DROPS if kind == "stuck" and channel in ("acc", "gyro") else EXPECTED_DROPS[kind]
+    assert r.metrics["dropped_samples"][channel] == expected
+    assert sum(r.metrics["dropped_samples"].values()) == expected
     if kind == "dropout" and channel in ESTIMATOR_CHANNELS["hybrid"]:
         assert not L.est_valid.to_numpy()[(t > 3.15) & (t < 3.45)].any(), "invalid after the 0.1 s gap"
         assert not L.cmd_compensating.to_numpy()[(t > 3.15) & (t < 3.45)].any()
@@ -192,3 +196,28 @@ def test_gyro_dropout_during_a_pushing_contact_keeps_the_attitude():
     t = L.t.to_numpy()
     assert e.max() < 0.25
     assert w[(t > 3.0) & (t < 3.6)].max() < 2.0
+
+
+def test_stuck_imu_is_dropped_only_where_the_sensor_is_noisy():
+    """A stuck gyro under a 0.5 N·m push is dropped after 0.05 s and the attitude's change stands in
+    for it (the vehicle within 0.25 m; 0.16 m measured, 5 m off when the stuck rates were flown); the
+    same rule leaves a noise-free sensor alone (in a still hover a perfect accelerometer repeats its
+    reading: 235 of 600 samples were dropped when the rule followed the detectors' noise figures) and
+    is off with ``max_stuck = None``."""
+    from aerowrench.sensors import PERFECT
+
+    push = PointForce((0.0, -2.0, 0.0), (0.0, 0.25, 0.0), Box(2.0, 5.0), kind="contact")
+    fault = (SensorFault("gyro", "stuck", 3.0, 0.5),)
+
+    def run(sensors, **validity):
+        cfg = SimConfig(duration=6.0, observer=ObserverConfig(k_f=K, validity=validity),
+                        controller_gains=GAINS, sensors=sensors, seed=1, faults=fault)
+        return simulate(SEED, Hover((0.0, 0.0, -1.0)), [push], cfg)
+
+    r = run(REALISTIC)
+    p = r.log[["true_p_W_x", "true_p_W_y", "true_p_W_z"]].to_numpy()
+    assert r.metrics["dropped_samples"]["gyro"] == STUCK_IMU_DROPS
+    assert np.linalg.norm(p - [0.0, 0.0, -1.0], axis=1).max() < 0.25
+    assert run(REALISTIC, max_stuck=None).metrics["dropped_samples"]["gyro"] == 0
+    calm = SimConfig(duration=6.0, observer=ObserverConfig(k_f=K), controller_gains=GAINS, sensors=PERFECT)
+    assert sum(simulate(SEED, Hover((0.0, 0.0, -1.0)), [], calm).metrics["dropped_samples"].values()) == 0

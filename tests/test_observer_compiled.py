@@ -31,7 +31,8 @@ FAULTS = (SensorFault("acc", "nan", 0.3), SensorFault("gyro", "dropout", 0.4, 0.
           SensorFault("vel", "dropout", 0.9, 0.3), SensorFault("acc", "spike", 1.3),
           SensorFault("pos", "nan", 1.35), SensorFault("att", "nan", 1.4),
           SensorFault("power", "dropout", 1.45, 0.2),
-          SensorFault("omega", "dropout", 1.5, 0.15))
+          SensorFault("omega", "dropout", 1.5, 0.15), SensorFault("gyro", "stuck", 1.7, 0.2),
+          SensorFault("acc", "stuck", 1.95, 0.15))
 ESTIMATORS = ("momentum", "acceleration", "hybrid")
 
 

@@ -1146,15 +1146,15 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "adapt_max_airspeed", "release_floor_m2", "release_torque_veto2", "release_on_drop",
                "restore_wind_onset", "restore_wind_lookback",
                "release_torque_keep2", "release_torque_force_keep2", "track_during_contact",
-               "q_track_factor", "contact_hold_tau")
+               "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
              "pending": 24, "wind_pending": 25, "has_aero": 26, "aero": 27, "valid": 33,
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
              "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47, "c_hold_W": 48, "c_n": 51,
-             "c_gated": 52, "prev_gyro": 53}
-OBS_STATE_SIZE = 56
+             "c_gated": 52, "prev_gyro": 53, "imu_raw": 56, "imu_since": 62, "imu_has": 64}
+OBS_STATE_SIZE = 66
 #: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
 OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
@@ -1310,6 +1310,23 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             ok[4] = _obs_check(4, VEL[k], t, last_has, last_t, last_val, fp)
             ok[5] = _obs_check(5, Q[k], t, last_has, last_t, last_val, fp)
             ok[6] = _obs_check(6, PW[k], t, last_has, last_t, last_val, fp) if has_pw else False
+            for c in range(2):
+                # the stuck-sensor test: the accelerometer / gyro reading exactly the same, every axis,
+                # for longer than its limit (inf: off)
+                lim = fp[71 + c]
+                if lim < math.inf:
+                    v = ACC[k] if c == 0 else GYR[k]
+                    same = S[64 + c] > 0.5
+                    for i in range(3):
+                        if not v[i] == S[56 + 3 * c + i]:  # NaN never equals
+                            same = False
+                    if not same:
+                        S[62 + c] = t
+                        S[64 + c] = 1.0
+                        for i in range(3):
+                            S[56 + 3 * c + i] = v[i]
+                    elif t - S[62 + c] > lim + 1e-9:
+                        ok[c] = False
         all_ok = True
         for c in range(7):
             if not present[c]:

@@ -134,7 +134,9 @@ class ValiditySection(_M):
 
     A sample of a channel (``acc``, ``gyro``, ``omega``, ``pos``, ``vel``, ``att``, ``power``) is
     dropped when it is not finite, outside its sensor's plausible range, or (accelerometer and gyro)
-    jumps from the last accepted sample by more than a physical vehicle can; the estimators coast
+    jumps from the last accepted sample by more than a physical vehicle can, or repeats its reading
+    exactly, every axis, for longer than ``max_stuck`` (a stuck sensor: a noisy one never does; off
+    where the sensor's stated noise is zero); the estimators coast
     over a dropped sample (they hold their estimate; the wind filter only predicts, its covariance
     growing). When a channel the observer uses has had no accepted sample for ``max_gap`` the
     estimate is marked invalid; the detectors neither fire nor latch on coasted or invalid
@@ -165,6 +167,9 @@ class ValiditySection(_M):
     quat_norm_tol: float = Field(0.1, gt=0, lt=1, description="largest | |q| - 1 |")
     max_gap: float = Field(0.1, gt=0, le=10, description="s without an accepted sample of a channel the "
                            "observer uses before the estimate is invalid")
+    max_stuck: float | None = Field(0.05, gt=0, le=10, description="s: an accelerometer or gyro reading "
+                                    "repeated exactly (every axis) for longer is a stuck sensor, dropped "
+                                    "until it changes; None: off")
     rearm_time: float | None = Field(None, ge=0, le=60, description="s after the estimate is valid "
                                      "again before a detector may fire; None: 2/K (the estimator's "
                                      "recovery)")
@@ -486,6 +491,8 @@ class ObserverState(NamedTuple):
     c_n : int, samples that mean has taken since the flag (for the wind filter) rose; 0 while down
     c_gated : bool, the last sample's force, less that known contact, was gated out: the wind is
         held again (the contact may have ended or changed) until the force is back in the gate
+    repeat : dict, channel -> (t, value): since when the accelerometer / gyro has read this value
+        exactly (the stuck-sensor test)
     """
 
     wrench: EstimatorState
@@ -506,6 +513,7 @@ class ObserverState(NamedTuple):
     c_hold_W: np.ndarray | None = None
     c_n: int = 0
     c_gated: bool = False
+    repeat: dict | None = None
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -676,6 +684,13 @@ class Observer:
                                                n_runs=config.calibration_runs)
         self.noise_covariance = np.asarray(noise_covariance, dtype=float)
         self.sensors = sens
+        # a noise-free (ideal) sensor may repeat its reading: no stuck test on it. The figures of the
+        # sensors that measure (``sensors``, where given) decide, not the detectors' calibration noise
+        ms, meas_sens = config.validity.max_stuck, sensors if sensors is not None else sens
+        self._max_stuck = {ch: (math.inf if ms is None or (meas_sens is not None and density <= 0) else ms)
+                           for ch, density in (("acc", meas_sens.accel_noise_density if meas_sens else 1.0),
+                                               ("gyro", meas_sens.gyro_noise_density if meas_sens else 1.0))}
+        self._stuck_checked = any(v < math.inf for v in self._max_stuck.values())
         W = vehicle.mass * vehicle.g
         arm = _arm(vehicle)
         self.min_force = (config.min_force if config.min_force_weight is None
@@ -805,6 +820,9 @@ class Observer:
             t, dt = (st.t_prev if st.t_prev is not None else 0.0), 0.0
         else:
             ok = check_measurement(meas, st.last or {}, vc, self._omega_max)
+        repeat = st.repeat
+        if time_ok and self._stuck_checked:
+            repeat = self._stuck(meas, t, ok, dict(repeat or {}))
         last = dict(st.last or {})
         for ch, good in ok.items():
             if good:
@@ -937,7 +955,7 @@ class Observer:
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
         self.state = ObserverState(wrench, wind_state, gate, t0, t, last, pending, wind_pending, aero,
                                    usable, rearm_until, history, reacquire_until, flagged_run,
-                                   restore_pending, c_hold, c_n, c_gated)
+                                   restore_pending, c_hold, c_n, c_gated, repeat)
         self.held_measurement = held if held is not None else meas
         if not valid:
             self.invalid_samples += 1
@@ -1002,6 +1020,22 @@ class Observer:
                          and cm2 > self._release_veto2
                          and float(dm @ dm) <= self._release_torque_keep2 * cm2
                          and not any(h[4] for h in history))
+
+    def _stuck(self, meas: Measurement, t: float, ok: dict, repeat: dict) -> dict:
+        """The stuck-sensor test: an accelerometer or gyro whose reading has been exactly the same,
+        every axis, for longer than its limit is marked unusable in ``ok``; returns ``repeat``
+        (channel -> (since, value)) updated with this sample."""
+        for ch, lim in self._max_stuck.items():
+            v = getattr(meas, CHANNELS[ch])
+            if v is None or lim == math.inf:
+                continue
+            a = np.asarray(v, dtype=float)
+            prev = repeat.get(ch)
+            if prev is None or not np.array_equal(a, prev[1]):  # NaN never equals: a new run
+                repeat[ch] = (t, a.copy())
+            elif t - prev[0] > lim + 1e-9 and ok.get(ch, False):
+                ok[ch] = False
+        return repeat
 
     def _domain(self, omega, held: Measurement | None, wind_W) -> tuple[bool, bool, bool]:
         """(saturated, rotors within the model's speeds, model_valid: those and the estimated airspeed
@@ -1085,7 +1119,8 @@ class Observer:
                   nis_gate=dm.nis_gate, power_gate=dm.power_gate, arm_time=dm.arm_time,
                   sat_hi=self._sat_hi, sat_lo=self._sat_lo, model_omega_max=self._model_omega_max,
                   airspeed_max=self._airspeed_max, flying_omega2=self._flying_omega2,
-                  saturation_disarms=float(self._saturation_disarms))
+                  saturation_disarms=float(self._saturation_disarms),
+                  max_stuck_acc=self._max_stuck["acc"], max_stuck_gyro=self._max_stuck["gyro"])
         for i, a in enumerate("xyz"):
             fp[f"k_f_{a}"], fp[f"k_m_{a}"] = self.gains.k_f[i], self.gains.k_m[i]
         n = veh.n_rotors
