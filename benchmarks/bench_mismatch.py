@@ -7,6 +7,9 @@ aerodynamic model (``seed.aero.npz``). Per case, seeded runs of shipped scenario
 - ``steady_wind_random`` (steady wind of 0-10 m/s, random direction, 10 s): wind speed RMSE and
   wind vector RMSE (a phantom vertical wind shows in the vector), pooled over the runs (the
   metric's settling window excluded);
+- ``steady_wind_manoeuvre`` (the same winds; a 20 s circle, 2 m/s over the ground, then 10 s of
+  hover): the same two figures over the hover. With ``--adapt`` its observer also learns the drag
+  scale (``adapt_drag``: observable on the circle, not in hover); without, it adapts nothing;
 - ``calm_push`` (a 2 N push for 5 s in calm air): the largest shift of the wind estimate during
   the push (m/s) and the contact force RMSE (N, settled samples), mean over the runs;
 - ``sweep_quiet_turbulence`` (contact-free, light Dryden turbulence around 0-8 m/s, 60 s): false
@@ -25,6 +28,7 @@ Usage::
     python benchmarks/bench_mismatch.py --json out.json    # full: 30 min of turbulence per case
     python benchmarks/bench_mismatch.py --quick --adapt    # the observer adapting its model online
     python benchmarks/bench_mismatch.py --adapt --track    # and tracking the wind during contact
+    python benchmarks/bench_mismatch.py --adapt --adapt-drag-all   # the drag scale learnt in every part
 
 Prints a table; ``--json`` also writes every figure (with the per-case sweep summaries' user
 figures and run counts).
@@ -58,21 +62,31 @@ CASES: tuple[tuple[str, dict], ...] = (
     ("motor efficiency ×0.9", {"motor_efficiency_scale": 0.9}),
 )
 
-#: runs per part: (steady, calm_push, quiet turbulence, 1 N contacts)
-RUNS = {"full": (20, 3, 30, 34), "quick": (4, 1, 3, 4)}
-PARTS = ("steady_wind_random", "calm_push", "sweep_quiet_turbulence", "mismatch_contact_1n")
+#: runs per part: (steady, calm_push, quiet turbulence, 1 N contacts, steady after a manoeuvre)
+RUNS = {"full": (20, 3, 30, 34, 20), "quick": (4, 1, 3, 4, 4)}
+PARTS = ("steady_wind_random", "calm_push", "sweep_quiet_turbulence", "mismatch_contact_1n",
+         "steady_wind_manoeuvre")
+#: the part whose flight manoeuvres before its wind is scored: with --adapt it learns the drag scale too
+MANOEUVRE = "steady_wind_manoeuvre"
+#: simulated seconds per run of each part (the longest jobs go first)
+SECONDS = {"steady_wind_random": 10, "calm_push": 10, "sweep_quiet_turbulence": 60,
+           "mismatch_contact_1n": 30, MANOEUVRE: 30}
 DETECTOR = "contact"
 WINDOW_S = 0.1
 
 
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
-    i, part, n, mm, adapt, track = args
+    i, part, n, mm, adapt, track, drag_all = args
     sc = load_scenario(find_scenario(part))
     update = {"mismatch": MismatchSpec(**mm)}
     we = {}
-    if adapt:  # the scenario's [wind_estimation] adapt = true
+    if part == MANOEUVRE:  # adapting (gains and drag scale) with --adapt, nothing without
+        we.update(adapt=adapt, adapt_drag=adapt)
+    elif adapt:  # the scenario's [wind_estimation] adapt = true
         we["adapt"] = True
+        if drag_all:
+            we["adapt_drag"] = True
     if track:  # and track_during_contact = true
         we["track_during_contact"] = True
     if we:
@@ -85,6 +99,7 @@ def _part(args):
 def case_figures(parts: dict) -> dict:
     """The table's figures of one case from its part sweeps (``parts[name] = (summary, runs)``)."""
     steady, steady_runs = parts["steady_wind_random"]
+    man, man_runs = parts[MANOEUVRE]
     _, push_runs = parts["calm_push"]
     quiet, quiet_runs = parts["sweep_quiet_turbulence"]
     cont, cont_runs = parts["mismatch_contact_1n"]
@@ -95,6 +110,10 @@ def case_figures(parts: dict) -> dict:
         # the vector error too: a phantom vertical wind hardly changes the speed
         "steady_wind_vector_rmse_m_s": float(np.sqrt(np.nanmean([r["metrics"]["wind_rmse_m_s"] ** 2
                                                                  for r in steady_runs]))),
+        # the same after the manoeuvre (over the hover that follows it)
+        "manoeuvre_wind_speed_rmse_m_s": man["wind_speed_rmse_m_s"]["pooled"],
+        "manoeuvre_wind_vector_rmse_m_s": float(np.sqrt(np.nanmean([r["metrics"]["wind_rmse_m_s"] ** 2
+                                                                    for r in man_runs]))),
         "calm_push_wind_shift_m_s": float(np.mean([r["metrics"]["wind_shift_during_contact_m_s"]
                                                    for r in push_runs])),
         "calm_push_contact_force_rmse_N": float(np.mean([r["metrics"]["contact_force_rmse_N"]
@@ -118,13 +137,16 @@ def case_figures(parts: dict) -> dict:
 
 
 def format_table(rows: list[tuple[str, dict]]) -> str:
-    head = ("case", "steady wind RMSE speed / vector (m/s)", "calm_push shift (m/s)", "contact F RMSE (N)",
+    head = ("case", "steady wind RMSE speed / vector (m/s)",
+            "steady wind after a manoeuvre, speed / vector (m/s)", "calm_push shift (m/s)",
+            "contact F RMSE (N)",
             "false/h turb. (n, h)", "1 N ≤ 0.1 s", "release med/p90/p99 (s)", "false/h contact sweep",
             "latched (turb., contact)")
     out = [" | ".join(head), " | ".join("---" for _ in head)]
     for name, f in rows:
         out.append(" | ".join((
             name, f"{fmt_num(f['steady_wind_speed_rmse_m_s'])} / {fmt_num(f['steady_wind_vector_rmse_m_s'])}",
+            f"{fmt_num(f['manoeuvre_wind_speed_rmse_m_s'])} / {fmt_num(f['manoeuvre_wind_vector_rmse_m_s'])}",
             fmt_num(f["calm_push_wind_shift_m_s"]),
             fmt_num(f["calm_push_contact_force_rmse_N"]),
             f"{fmt_num(f['turbulence_false_per_hour'])} ({f['turbulence_false_stretches']}, "
@@ -147,16 +169,21 @@ def main(argv=None) -> None:
     ap.add_argument("--json", default=None, help="also write every figure to this JSON file")
     ap.add_argument("--adapt", action="store_true",
                     help="the observer adapts its model online ([wind] adapt = true)")
+    ap.add_argument("--adapt-drag-all", action="store_true",
+                    help="with --adapt: the drag scale learnt in every part ([wind] adapt_drag = true), "
+                    "not only in the flight that manoeuvres first")
     ap.add_argument("--track", action="store_true",
                     help="the wind tracked during a contact ([wind] track_during_contact = true)")
     a = ap.parse_args(argv)
+    if a.adapt_drag_all and not a.adapt:
+        ap.error("--adapt-drag-all needs --adapt")
     cases = [c for c in CASES if a.cases is None or c[0] in a.cases]
     if not cases:
         ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
     counts = RUNS["quick" if a.quick else "full"]
-    jobs = [(i, part, n, mm, a.adapt, a.track) for i, (_, mm) in enumerate(cases)
+    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all) for i, (_, mm) in enumerate(cases)
             for part, n in zip(PARTS, counts, strict=True)]
-    jobs.sort(key=lambda j: -j[2] * (60 if "quiet" in j[1] else 20))  # longest first
+    jobs.sort(key=lambda j: -j[2] * SECONDS[j[1]])  # longest first
     t0 = time.perf_counter()
     got: dict[int, dict] = {i: {} for i in range(len(cases))}
     with ProcessPoolExecutor(max_workers=a.workers or os.cpu_count() or 1) as ex:
@@ -166,19 +193,24 @@ def main(argv=None) -> None:
     wall = time.perf_counter() - t0
     rows = [(name, case_figures(got[i])) for i, (name, _) in enumerate(cases)]
     print(f"model mismatch ({'quick' if a.quick else 'full'}: runs per case steady/calm_push/turbulence/"
-          f"1 N contacts = {'/'.join(map(str, counts))}; estimator: nominal model"
-          f"{', adapted online' if a.adapt else ''}{', wind tracked during contact' if a.track else ''}, "
+          f"1 N contacts/steady after a manoeuvre = {'/'.join(map(str, counts))}; estimator: nominal model"
+          f"{', adapted online (drag scale: ' if a.adapt else ''}"
+          f"{('every part' if a.adapt_drag_all else 'after the manoeuvre') + ')' if a.adapt else ''}"
+          f"{', wind tracked during contact' if a.track else ''}, "
           f"fused contact flag; "
           f"{wall:.0f} s wall)")
     print(format_table(rows))
     if a.json:
         per_case = dict(zip(PARTS, counts, strict=True))
-        write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "track": a.track,
+        drag = "every part" if a.adapt_drag_all else (MANOEUVRE if a.adapt else "none")
+        write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "adapt_drag": drag,
+                            "track": a.track,
                             "runs_per_case": per_case, "wall_s": wall,
                             "cases": [{"case": n, "mismatch": mm, **f}
                                       for (n, f), (_, mm) in zip(rows, cases, strict=True)]})
         print(f"wrote {a.json}")
-    if any(math.isnan(f["steady_wind_speed_rmse_m_s"]) for _, f in rows):
+    if any(math.isnan(f[k]) for _, f in rows for k in ("steady_wind_speed_rmse_m_s",
+                                                        "manoeuvre_wind_speed_rmse_m_s")):
         raise SystemExit("a case produced no wind estimate")
 
 

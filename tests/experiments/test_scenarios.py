@@ -46,6 +46,7 @@ SHIPPED = {
     "mujoco_wall_contact": ("waypoints", 17.0, (), None, False, True, "seed"),
     "mujoco_wall_wind": ("waypoints", 17.0, (), "constant", True, True, "seed"),
     "steady_wind_random": ("hover", 10.0, (), "constant", True, False, "seed"),
+    "steady_wind_manoeuvre": ("circle", 30.0, (), "constant", True, False, "seed"),
     "sweep_contact_turbulence": ("hover", 15.0, ("force",), "dryden", True, False, "seed"),
     "sweep_quiet_turbulence": ("hover", 60.0, (), "dryden", True, False, "seed"),
     "tether_small": ("hover", 12.0, ("force",), None, False, False, "small"),
@@ -87,7 +88,7 @@ def test_good_scenario_loads(tmp_path):
         (GOOD.replace("duration = 2.0", 'duration = "2 s"'), "sim.duration"),
         (GOOD.replace("[sim]", "[sim]\nspeed = 3"), "sim.speed: unknown field"),
         (GOOD.replace("[sim]", "[sim]\nk_f = 1e-6"), "sim.k_f"),  # 2/K = 2e6 s
-        (GOOD.replace('type = "hover"', 'type = "circle"'), "trajectory"),
+        (GOOD.replace('type = "hover"', 'type = "square"'), "trajectory"),
         (GOOD.replace('[sim]', '[sim]\nestimator = "kalman"'), "unknown estimator 'kalman'"),
         (GOOD.replace('vector = [1.0, 0.0, 0.0]', 'vector = [1.0, 0.0]'), "disturbance.0.vector"),
         (GOOD.replace('end = 1.0', 'end = 0.2'), "Box.end"),

@@ -4,7 +4,8 @@
 switchable compensation of the estimated external wrench, tilt limit and a sampled-loop
 stability check (:class:`TrackingController`, :class:`ControllerGains`, the seed paper's
 :data:`SEED_GAINS`); :mod:`~aerowrench.control.trajectories` the references it tracks: hover,
-the seed's helix, a lemniscate and waypoints, with analytic position, velocity and acceleration.
+the seed's helix, a lemniscate, waypoints and a circle flown then held, with analytic position,
+velocity and acceleration.
 """
 
 from __future__ import annotations

@@ -1,4 +1,5 @@
-"""Reference trajectories: hover, the seed paper's helix, a lemniscate, smooth waypoints.
+"""Reference trajectories: hover, the seed paper's helix, a lemniscate, smooth waypoints, a circle
+flown for a while before holding.
 
 Each is a frozen dataclass whose ``sample(t)`` returns position (m),
 velocity (m/s) and acceleration (m/s²) in the world NED frame, shapes
@@ -15,7 +16,7 @@ import numpy as np
 
 from ..errors import ParameterError
 
-__all__ = ["Hover", "Helix", "Lemniscate", "Waypoints", "TRAJECTORIES"]
+__all__ = ["Hover", "Helix", "Lemniscate", "Waypoints", "Circle", "TRAJECTORIES"]
 
 
 def _stack(*c):
@@ -137,4 +138,73 @@ class Waypoints:
         return p, v, a, np.full(t.shape, self.yaw)
 
 
-TRAJECTORIES = {"hover": Hover, "helix": Helix, "lemniscate": Lemniscate, "waypoints": Waypoints}
+@dataclass(frozen=True)
+class Circle:
+    """A horizontal circle flown for ``duration`` (s) from ``start``, then a hold where it ends.
+
+    The circle of ``radius`` r (m) passes through ``start`` (m, NED), its centre r south of it:
+    ``p = start + (r (cos φ − 1), r sin φ, 0)``. The phase rate rises smoothly from 0 to
+    ``omega`` (rad/s, positive: clockwise seen from above, north towards east) over ``ramp`` (s),
+    holds, and falls back to 0 over the last ``ramp`` of ``duration`` (the smoothstep
+    ``b(s) = 10s³ − 15s⁴ + 6s⁵`` of the rate: position, velocity and acceleration continuous); the
+    phase reached is ``omega (duration − ramp)``. Afterwards the point reached is held. Flown in a
+    steady wind it changes the airspeed in a known way, which makes the drag of the vehicle
+    observable (docs/wind.md).
+    """
+
+    radius: float = 2.0
+    omega: float = 1.0
+    duration: float = 10.0
+    ramp: float = 1.0
+    start: tuple[float, float, float] = (0.0, 0.0, -1.0)
+    yaw: float = 0.0
+
+    def __post_init__(self):
+        if not (math.isfinite(self.radius) and self.radius >= 0):
+            raise ParameterError("Circle.radius", f"must be >= 0 m, got {self.radius}")
+        if not math.isfinite(self.omega):
+            raise ParameterError("Circle.omega", f"must be finite, got {self.omega}")
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise ParameterError("Circle.duration", f"must be > 0 s, got {self.duration}")
+        if not (math.isfinite(self.ramp) and 0 < self.ramp <= self.duration / 2):
+            raise ParameterError("Circle.ramp", f"must be > 0 s and at most half the duration "
+                                 f"({self.duration / 2:g} s), got {self.ramp}")
+
+    def phase(self, t):
+        """Phase φ (rad), its rate and its second derivative at ``t`` (s), shape of ``t``."""
+        t = np.asarray(t, dtype=float)
+        w, tau, D = self.omega, self.ramp, self.duration
+        tc = np.clip(t, 0.0, D)
+        # the rate's smoothstep b on the ramps, and its integral B (B(1) = 1/2)
+        su = np.clip(tc / tau, 0.0, 1.0)
+        sd = np.clip((tc - (D - tau)) / tau, 0.0, 1.0)
+
+        def b(s):
+            return s**3 * (10 - 15 * s + 6 * s**2)
+
+        def B(s):
+            return s**4 * (2.5 - 3 * s + s**2)
+
+        def db(s):
+            return 30 * s**2 * (1 - s) ** 2
+
+        inside = (t > 0.0) & (t < D)
+        ph = w * (tau * B(su) + np.maximum(tc - tau, 0.0) - tau * B(sd))
+        dph = np.where(inside, w * (b(su) - b(sd)), 0.0)
+        ddph = np.where(inside, w * (db(su) - db(sd)) / tau, 0.0)
+        return ph, dph, ddph
+
+    def sample(self, t):
+        t = np.asarray(t, dtype=float)
+        r = self.radius
+        ph, dph, ddph = self.phase(t)
+        c, s = np.cos(ph), np.sin(ph)
+        z = np.zeros(t.shape)
+        p = _stack(r * (c - 1), r * s, z) + np.asarray(self.start, dtype=float)
+        v = _stack(-r * s * dph, r * c * dph, z)
+        a = _stack(-r * c * dph**2 - r * s * ddph, -r * s * dph**2 + r * c * ddph, z)
+        return p, v, a, np.full(t.shape, self.yaw)
+
+
+TRAJECTORIES = {"hover": Hover, "helix": Helix, "lemniscate": Lemniscate, "waypoints": Waypoints,
+                "circle": Circle}

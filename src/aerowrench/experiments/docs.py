@@ -47,6 +47,12 @@ SECTIONS: tuple[tuple[str, type[BaseModel], str], ...] = (
     ("[trajectory] type = \"waypoints\"", s.WaypointsSpec,
      "Rest-to-rest moves through `points` reached at `times` (quintic segments: zero velocity and "
      "acceleration at each point); the first and last points are held before and after."),
+    ("[trajectory] type = \"circle\"", s.CircleSpec,
+     "A horizontal circle through `start`, `p = start + (r (cos φ − 1), r sin φ, 0)`, flown for "
+     "`duration`, its phase rate rising smoothly to `omega` over the first `ramp` and falling back "
+     "to 0 over the last (position, velocity and acceleration continuous); then the point reached is "
+     "held. In steady wind the airspeed changes by the circle's speed `radius × omega` around it: "
+     "a manoeuvre from which the drag is learnt (`adapt_drag`), before a hover."),
     ("[[disturbance]] type = \"force\"", s.ForceSpec,
      "A force applied at a point of the body: `vector` (fixed) or `random_direction` (drawn), "
      "scaled over time by `profile`."),
@@ -139,6 +145,7 @@ NOTES: dict[tuple[str, str], str] = {
     ("LemniscateSpec", "yaw"): "rad, heading",
     ("WaypointsSpec", "type"): "selects this trajectory",
     ("WaypointsSpec", "yaw"): "rad, heading",
+    ("CircleSpec", "type"): "selects this trajectory",
     ("ConstantP", "type"): "selects this profile",
     ("ConstantP", "value"): "gain (dimensionless)",
     ("BoxP", "type"): "selects this profile",

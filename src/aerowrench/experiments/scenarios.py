@@ -102,9 +102,16 @@ class SimSpec(_M):
     k_m: float = Field(6.0, ge=MIN_GAIN, description="1/s (settling time 2/K at most 200 s)")
     initial_position: Vec3 | None = None
     false_alarm_rate: float = Field(1.0 / 3600.0, gt=0, description="1/s")
+    wind_metrics_from: float = Field(0.0, ge=0, description="s: the wind estimate's figures (wind "
+                                     "RMSE, speed RMSE, direction error) count samples from this time "
+                                     "on, e.g. the hover after a manoeuvre (0: the whole flight, less "
+                                     "the settling window)")
 
     @model_validator(mode="after")
     def _step_count(self):
+        if self.wind_metrics_from >= self.duration:
+            raise ValueError(f"wind_metrics_from = {self.wind_metrics_from:g} s is not before the end of "
+                             f"the flight (duration = {self.duration:g} s)")
         steps = self.duration / self.dt_physics
         if steps > MAX_STEPS:
             raise ValueError(f"duration / dt_physics = {steps:.3g} physics steps; at most {MAX_STEPS:.0e} "
@@ -165,7 +172,21 @@ class WaypointsSpec(_M):
     yaw: float = 0.0
 
 
-TrajectorySpec = Annotated[HoverSpec | HelixSpec | LemniscateSpec | WaypointsSpec,
+class CircleSpec(_M):
+    type: Literal["circle"]
+    radius: float = Field(2.0, ge=0, description="m")
+    omega: float = Field(1.0, description="rad/s: the phase rate once spun up (positive: clockwise "
+                         "seen from above, north towards east)")
+    duration: float = Field(10.0, gt=0, description="s: the circling, ramps included; then the point "
+                            "reached is held")
+    ramp: float = Field(1.0, gt=0, description="s: the phase rate's smooth rise from 0 at the start "
+                        "and fall to 0 at the end (at most half the duration)")
+    start: Vec3 = Field((0.0, 0.0, -1.0), description="m, NED: where the circle starts (its centre "
+                        "is `radius` south of it)")
+    yaw: float = Field(0.0, description="rad, heading")
+
+
+TrajectorySpec = Annotated[HoverSpec | HelixSpec | LemniscateSpec | WaypointsSpec | CircleSpec,
                            Field(discriminator="type")]
 
 
@@ -515,7 +536,11 @@ class Scenario(_M):
         d = t.model_dump(exclude={"type"})
         if t.type == "waypoints":
             return traj.Waypoints(tuple(t.times), tuple(t.points), t.yaw)
-        return {"hover": traj.Hover, "helix": traj.Helix, "lemniscate": traj.Lemniscate}[t.type](**d)
+        try:
+            return {"hover": traj.Hover, "helix": traj.Helix, "lemniscate": traj.Lemniscate,
+                    "circle": traj.Circle}[t.type](**d)
+        except ParameterError as e:
+            raise ScenarioError(f"{self.name}: trajectory: {e}") from None
 
     @staticmethod
     def _draw(v, rng) -> float:
@@ -642,6 +667,7 @@ class Scenario(_M):
             controller_gains=cg, sensors=SENSOR_PRESETS[s.sensors],
             seed=s.seed if seed is None else seed, initial_position=s.initial_position,
             faults=tuple(SensorFault(f.channel, f.kind, f.start, f.duration, f.factor) for f in self.fault),
+            wind_metrics_from=s.wind_metrics_from,
         )
         kw.update(overrides)
         try:
@@ -704,7 +730,7 @@ def _fmt_error(path: str, e: ValidationError) -> str:
     for err in e.errors():
         loc = ".".join(str(x) for x in err["loc"] if not (isinstance(x, str) and x in (
             "hover", "helix", "lemniscate", "constant", "box", "pulse", "piecewise", "random",
-            "force", "torque", "payload", "waypoints")))
+            "force", "torque", "payload", "waypoints", "circle")))
         msg = err["msg"]
         if err["type"] == "extra_forbidden":
             msg = "unknown field"

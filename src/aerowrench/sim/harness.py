@@ -65,6 +65,10 @@ class SimConfig:
     faults : tuple of SensorFault
         Sensor faults injected into the measurements (NaN, dropout, spike, stuck); the observer's
         validity layer sees them as a real vehicle's would.
+    wind_metrics_from : float
+        Time (s, >= 0) from which the wind estimate's figures (``wind_rmse_m_s``,
+        ``wind_speed_rmse_m_s``, ``wind_direction_err_deg``) count samples, besides the settling
+        window: e.g. the hover after a manoeuvre. 0: the whole flight.
     """
 
     duration: float = 20.0
@@ -77,6 +81,7 @@ class SimConfig:
     initial_position: tuple[float, float, float] | None = None
     log_physics: bool = False
     faults: tuple = ()
+    wind_metrics_from: float = 0.0
 
     def __post_init__(self):
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -91,6 +96,12 @@ class SimConfig:
         if abs(ratio - round(ratio)) > 1e-6:
             raise ParameterError("SimConfig.dt_control",
                                  f"must be an integer multiple of dt_physics ({self.dt_physics})")
+        wf = self.wind_metrics_from
+        if not (isinstance(wf, int | float) and not isinstance(wf, bool) and math.isfinite(wf)
+                and 0 <= wf < self.duration):
+            raise ParameterError("SimConfig.wind_metrics_from",
+                                 f"must be >= 0 s and before the end of the flight ({self.duration:g} s), "
+                                 f"got {self.wind_metrics_from!r}")
         if not all(isinstance(f, SensorFault) for f in self.faults):
             raise ParameterError("SimConfig.faults", "must be SensorFault objects")
         if not isinstance(self.observer, ObserverConfig):

@@ -2,7 +2,9 @@
 
 Settling window: wrench errors are taken over samples at least
 ``settle_s = 3/min(K)`` after every start or end of a disturbance (the
-estimator's own lag is excluded; its rise time is reported separately).
+estimator's own lag is excluded; its rise time is reported separately). The wind
+estimate's errors are taken from ``settle_s`` after the start, and from
+``SimConfig.wind_metrics_from`` on where that is later (e.g. the hover after a manoeuvre).
 Detection: without an aerodynamic model the detectors flag any external wrench; latency is
 measured from each contact onset (``true_contact`` rising edge), false alarms
 are flags raised while no external wrench acts at all (``true_disturbed``
@@ -321,12 +323,13 @@ def _rise_time(t, est, true, onset, frac=0.6321205588285577):
     return math.nan
 
 
-def _wind_metrics(log, t, contact, settle) -> dict:
-    """Wind estimate and discrimination figures (runs with a wind estimator)."""
+def _wind_metrics(log, t, contact, settle, start: float = 0.0) -> dict:
+    """Wind estimate and discrimination figures (runs with a wind estimator); the wind's errors
+    over the samples from ``settle`` (s) after the first and from ``start`` (s) on."""
     w_t, w_e = log.vec("true_wind_W"), log.vec("est_wind_W")
     e = w_e - w_t
     sp_t = np.linalg.norm(w_t[:, :2], axis=1)
-    late = t >= t[0] + settle
+    late = (t >= t[0] + settle) & (t >= start)
     # a flight shorter than the settling window has no sample to score: NaN
     speed_err = (np.linalg.norm(w_e, axis=1) - np.linalg.norm(w_t, axis=1))[late]
     out = {"wind_rmse_m_s": _rmse(e[late]),
@@ -430,7 +433,7 @@ def compute_metrics(log, cfg, info: dict, *, _vectors=None) -> dict:
     if info.get("discrimination"):
         # with an aerodynamic model the detectors look for contact, not for any wrench
         dist, r, f = contact, cr, cf
-        m.update(_wind_metrics(log, t, contact, settle))
+        m.update(_wind_metrics(log, t, contact, settle, getattr(cfg, "wind_metrics_from", 0.0)))
     dist = np.asarray(dist, dtype=bool)
     quiet = _quiet(t, dist, K, -math.inf, f)  # quiet_mask(t, dist, K); r, f: the edges of dist
     n_quiet, n_dist = int(np.count_nonzero(quiet)), int(np.count_nonzero(dist))
