@@ -166,7 +166,7 @@ def observer_health_lines(metrics: Mapping, n_samples: int, indent: str = "  ") 
     n = max(int(n_samples), 1)
     dropped = {k: v for k, v in (metrics.get("dropped_samples") or {}).items() if v}
     if dropped:
-        out.append(f"{indent}dropped samples (not finite, implausible or a jump no vehicle makes): "
+        out.append(f"{indent}dropped samples (not finite, implausible, stuck or a jump no vehicle makes): "
                    + ", ".join(f"{k} {v}" for k, v in dropped.items())
                    + f"; estimate invalid on {metrics.get('invalid_samples', 0)} samples")
     if metrics.get("saturated_samples"):

@@ -183,7 +183,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from ._term import console, print_table, wrote_line
+    from ._term import console, observer_health_lines, print_table, wrote_line
     from .atomic import check_output_dir
     from .experiments.runner import fmt_num
     from .experiments.scenarios import find_scenario, load_scenario
@@ -218,6 +218,9 @@ def cmd_sweep(args) -> int:
     print_table(console(), head, rows, f"sweep {s['scenario']}: {s['runs']} runs, "
                 f"{s['contact_free_hours']:.2f} h contact-free")
     print_table(console(), *user_table(s))
+    h = s["observer_health"]
+    for line in observer_health_lines(h, h["samples"], indent=""):
+        print(f"over the runs: {line}")
     print(wrote_line(out, res.files))
     return 0
 

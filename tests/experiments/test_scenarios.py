@@ -134,6 +134,10 @@ def test_fault_sections_reach_the_run(tmp_path):
     assert sc.build_config().faults == (SensorFault("gyro", "dropout", 1.2, 0.2),)
     m = run_scenario(_write(tmp_path, text), None).result.metrics
     assert m["dropped_samples"]["gyro"] == 20 and sum(m["dropped_samples"].values()) == 20
+    from aerowrench.experiments.sweep import run_sweep
+
+    h = run_sweep(sc, 2, None, workers=1).summary["observer_health"]  # a sweep sums them
+    assert h["dropped_samples"]["gyro"] == 40 and h["samples"] == 400 and h["invalid_samples"] > 0
     for bad, needle in (('channel = "gyro"', 'channel = "baro"'), ("start = 1.2", "start = -1.0")):
         with pytest.raises(ScenarioError, match="fault.0." + ("channel" if "baro" in needle else "start")):
             load_scenario(_write(tmp_path, text.replace(bad, needle)))

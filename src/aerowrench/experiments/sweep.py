@@ -72,7 +72,7 @@ def _summarise(scenario, result, seed: int, window: float, tol: float, latch: fl
     r, _ = edges(contact)
     w = int(round(window / dt))
     out = {"seed": seed, "metrics": {k: v for k, v in o.result.metrics.items() if not isinstance(v, list)},
-           "latencies": {}, "onset_max": {}, "quiet_max": {}, "quiet_s": 0.0, "user": {}}
+           "latencies": {}, "onset_max": {}, "quiet_max": {}, "quiet_s": 0.0, "user": {}, "samples": len(t)}
     if "wind_speed_rmse_m_s" in o.result.metrics:
         out["wind_speed_rmse_m_s"] = float(o.result.metrics["wind_speed_rmse_m_s"])
     mm = o.scenario.draw_mismatch()
@@ -293,6 +293,7 @@ def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int 
     for key in ("position_rmse_m", "force_rmse_N", "torque_rmse_Nm"):
         v = np.array([r["metrics"][key] for r in runs], dtype=float)
         summary[key] = {"mean": float(np.nanmean(v)), "p95": float(np.nanpercentile(v, 95))}
+    summary["observer_health"] = observer_health(runs)
     res = SweepResult(sc.name, runs, summary)
     if out_dir is not None:  # whole or absent: a temporary folder renamed into place
         from ..plots import save_figure
@@ -440,6 +441,21 @@ def user_summary(runs: list, name: str) -> dict:
         "latched_runs": len(latched), "latched_seeds": latched,
         "latched_at_end_runs": sum(1 for x in u if x["latched_at_end"]),
     }
+
+
+def observer_health(runs: list[dict]) -> dict:
+    """What the observer's validity layer did over the runs (sums): ``dropped_samples`` per channel,
+    ``coasted_samples``, ``invalid_samples``, ``saturated_samples``, ``model_invalid_samples``, and the
+    observer's ``samples``."""
+    out: dict = {"dropped_samples": {}, "samples": 0}
+    for r in runs:
+        m = r["metrics"]
+        for ch, n in (m.get("dropped_samples") or {}).items():
+            out["dropped_samples"][ch] = out["dropped_samples"].get(ch, 0) + int(n)
+        for key in ("coasted_samples", "invalid_samples", "saturated_samples", "model_invalid_samples"):
+            out[key] = out.get(key, 0) + int(m.get(key, 0))
+        out["samples"] += int(r.get("samples", 0))
+    return out
 
 
 def user_table(summary: dict) -> tuple[tuple[str, ...], list[list[str]], str]:
