@@ -477,6 +477,10 @@ def test_run_live_reboot_resets_the_observer(px4_vehicle, tmp_path):
                  record=rec, idle_timeout=0.2, assembler_options={"actuator_model": MODEL4})
     assert s.reboots == 1 and s.resets == 1 and s.estimated == 200 and s.dropped == 0
     assert any("reboot" in e for e in s.events)
+    # the synthetic IMU reads exactly the same every sample: the validity layer takes it for stuck
+    # after 0.05 s (13 samples at 250 Hz) in each boot, counted over the observer's reset
+    assert s.validity["dropped_samples"]["acc"] == s.validity["dropped_samples"]["gyro"] == 2 * 87
+    assert any("stuck" in line and "acc 174" in line for line in s.lines())
     log, _ = read_log(rec)
     assert np.all(np.diff(log.t) > 0)
     boot = log.series["live_boot"]

@@ -143,6 +143,19 @@ class LiveSummary:
     interrupted: bool = False
     events: list = field(default_factory=list)
     ignored: dict = field(default_factory=dict)
+    #: what the observer's validity layer did (:meth:`aerowrench.observer.Observer.stats`, summed over
+    #: its resets): dropped samples per channel, coasted, invalid, saturated, out-of-model
+    validity: dict = field(default_factory=dict)
+
+    def add_validity(self, stats: dict | None) -> None:
+        """Add one observer run's :meth:`~aerowrench.observer.Observer.stats` to :attr:`validity`."""
+        for k, v in (stats or {}).items():
+            if isinstance(v, dict):
+                d = self.validity.setdefault(k, {})
+                for ch, n in v.items():
+                    d[ch] = d.get(ch, 0) + int(n)
+            else:
+                self.validity[k] = self.validity.get(k, 0) + int(v)
 
     @property
     def dropped(self) -> int:
@@ -173,6 +186,9 @@ class LiveSummary:
         st = [f"{k} {v['periods']}× ({v['seconds']:.2f} s)" for k, v in self.stale.items() if v["periods"]]
         if st:
             out.append("  stale: " + ", ".join(st))
+        from .._term import observer_health_lines
+
+        out += observer_health_lines(self.validity, self.estimated)
         if self.files:
             out.append(f"  wrote {', '.join(str(v) for v in self.files.values())}")
         return out
@@ -540,6 +556,7 @@ def run_live(url: str, vehicle=None, config=None, *, duration: float | None = No
                 do_step(s0, float(getattr(obs, "dt", 0.01)), None, r0)
                 t_prev = s0.t
             if t_prev is not None:
+                summary.add_validity(getattr(obs, "stats", dict)())
                 obs.reset()
                 summary.resets += 1
             hold, t_prev, need_reset = None, None, False
@@ -680,6 +697,8 @@ def run_live(url: str, vehicle=None, config=None, *, duration: float | None = No
             s0, _, r0 = hold
             do_step(s0, float(getattr(obs, "dt", 0.01)), None, r0)
         summary.wall_s = time.monotonic() - t_start
+        if obs is not None:
+            summary.add_validity(getattr(obs, "stats", dict)())
         _update_counts(summary, asm)
         summary.published = pub.count if pub is not None else 0
         summary.stale = asm.stale_summary()
