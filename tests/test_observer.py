@@ -87,8 +87,9 @@ def test_force_step_reaches_63_percent_at_one_over_K(kind):
 
 
 def test_observer_is_the_composition_of_its_pure_steps():
-    """Without wind the observer's wrench is exactly estimator_update's, and chi2 its quadratic form."""
-    cfg = ObserverConfig(estimator="hybrid", k_f=5.0, noise="realistic")
+    """Without wind the observer's wrench is exactly estimator_update's, and chi2 its quadratic form.
+    (The synthetic samples repeat their IMU readings exactly: the stuck-sensor test is off here.)"""
+    cfg = ObserverConfig(estimator="hybrid", k_f=5.0, noise="realistic", validity={"max_stuck": None})
     obs = Observer(cfg, SEED)
     st = initial_state()
     rng = np.random.default_rng(3)

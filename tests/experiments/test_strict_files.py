@@ -69,11 +69,17 @@ def test_fractional_rotor_spin_is_refused():
 
 
 def test_calibration_cost_is_bounded_by_tiny_gains():
-    """A gain of 1e-6 1/s would settle in 6e6 s: the calibration is capped at 30 s + 1 s of samples."""
+    """A gain of 1e-6 1/s (settling in 2e6 s) is refused, naming the field; the smallest allowed one,
+    0.01 1/s, would settle in 600 s: the calibration is capped at 30 s + 1 s of samples."""
     import time
 
+    from aerowrench.errors import ParameterError
+    from aerowrench.estimation.wrench import MIN_GAIN
+
+    with pytest.raises(ParameterError, match="EstimatorGains.k_f: must be at least 0.01"):
+        EstimatorGains(1e-6, 1e-6)
     t0 = time.process_time()
-    cov = calibrate_noise("hybrid", SEED, REALISTIC, EstimatorGains(1e-6, 1e-6), 0.01, n_runs=32)
+    cov = calibrate_noise("hybrid", SEED, REALISTIC, EstimatorGains(MIN_GAIN, MIN_GAIN), 0.01, n_runs=32)
     assert np.all(np.isfinite(cov)) and time.process_time() - t0 < 60.0
 
 
