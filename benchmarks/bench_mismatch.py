@@ -27,8 +27,11 @@ Usage::
     python benchmarks/bench_mismatch.py --quick            # ~2 min on 2 free cores
     python benchmarks/bench_mismatch.py --json out.json    # full: 30 min of turbulence per case
     python benchmarks/bench_mismatch.py --quick --adapt    # the observer adapting its model online
-    python benchmarks/bench_mismatch.py --adapt --track    # and tracking the wind during contact
+    python benchmarks/bench_mismatch.py --adapt --hold     # the wind held during contact (not tracked)
     python benchmarks/bench_mismatch.py --adapt --adapt-drag-all   # the drag scale learnt in every part
+
+The wind is tracked during a contact by default (``[wind] track_during_contact``); ``--hold`` runs
+the rule before it (the wind held while a contact is flagged), ``--track`` states the default.
 
 Prints a table; ``--json`` also writes every figure (with the per-case sweep summaries' user
 figures and run counts).
@@ -77,7 +80,7 @@ WINDOW_S = 0.1
 
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
-    i, part, n, mm, adapt, track, drag_all = args
+    i, part, n, mm, adapt, track, drag_all = args  # track: None (the scenario's), True or False
     sc = load_scenario(find_scenario(part))
     update = {"mismatch": MismatchSpec(**mm)}
     we = {}
@@ -87,8 +90,8 @@ def _part(args):
         we["adapt"] = True
         if drag_all:
             we["adapt_drag"] = True
-    if track:  # and track_during_contact = true
-        we["track_during_contact"] = True
+    if track is not None:  # track_during_contact = true / false
+        we["track_during_contact"] = track
     if we:
         update["wind_estimation"] = sc.wind_estimation.model_copy(update=we)
     sc = sc.model_copy(update=update)
@@ -172,8 +175,12 @@ def main(argv=None) -> None:
     ap.add_argument("--adapt-drag-all", action="store_true",
                     help="with --adapt: the drag scale learnt in every part ([wind] adapt_drag = true), "
                     "not only in the flight that manoeuvres first")
-    ap.add_argument("--track", action="store_true",
-                    help="the wind tracked during a contact ([wind] track_during_contact = true)")
+    rule = ap.add_mutually_exclusive_group()
+    rule.add_argument("--track", dest="track", action="store_const", const=True, default=None,
+                      help="the wind tracked during a contact ([wind] track_during_contact = true; "
+                      "the default)")
+    rule.add_argument("--hold", dest="track", action="store_const", const=False,
+                      help="the wind held during a contact ([wind] track_during_contact = false)")
     a = ap.parse_args(argv)
     if a.adapt_drag_all and not a.adapt:
         ap.error("--adapt-drag-all needs --adapt")
@@ -196,7 +203,7 @@ def main(argv=None) -> None:
           f"1 N contacts/steady after a manoeuvre = {'/'.join(map(str, counts))}; estimator: nominal model"
           f"{', adapted online (drag scale: ' if a.adapt else ''}"
           f"{('every part' if a.adapt_drag_all else 'after the manoeuvre') + ')' if a.adapt else ''}"
-          f"{', wind tracked during contact' if a.track else ''}, "
+          f"{', wind held during contact' if a.track is False else ', wind tracked during contact'}, "
           f"fused contact flag; "
           f"{wall:.0f} s wall)")
     print(format_table(rows))
@@ -204,7 +211,7 @@ def main(argv=None) -> None:
         per_case = dict(zip(PARTS, counts, strict=True))
         drag = "every part" if a.adapt_drag_all else (MANOEUVRE if a.adapt else "none")
         write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "adapt_drag": drag,
-                            "track": a.track,
+                            "track": a.track is not False,
                             "runs_per_case": per_case, "wall_s": wall,
                             "cases": [{"case": n, "mismatch": mm, **f}
                                       for (n, f), (_, mm) in zip(rows, cases, strict=True)]})

@@ -164,8 +164,11 @@ def test_localisation_is_fed_the_contact_part_in_wind():
 
 def test_mujoco_wall_in_wind_localises_on_the_contact_part(tmp_path):
     """The MuJoCo wall press in a 3 m/s side wind, from the shipped scenario (wind + MuJoCo + wind
-    estimation + localisation): the contact point comes out within a few mm (measured 3.9 mm median,
-    against 1.0 mm in calm air and 92 mm when the localiser is fed the total external wrench)."""
+    estimation + localisation): the contact point comes out within a few mm (measured 3.7 mm median,
+    against 1.0 mm in calm air and 92 mm when the localiser is fed the total external wrench). The
+    scenario holds the wind during the contact (``track_during_contact = false``): the press builds
+    up after the flag rises, along the arm and at an airspeed the powers hardly see, and tracked the
+    growth was taken for wind (wind RMSE 2.35 m/s, contact point 8.5 mm off)."""
     pytest.importorskip("mujoco")
     from aerowrench.experiments.runner import run_scenario
 

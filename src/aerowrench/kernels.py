@@ -812,7 +812,7 @@ def wind_ekf_work_size(n, nx):
 
 
 @nb.njit(cache=True)
-def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f, gate_f,
+def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_f, rel_f, gate_f,
                   k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
                   kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out, work=None):
     """Predict + update of the wind EKF (:mod:`aerowrench.estimation.wind`) on the estimator's model.
@@ -839,10 +839,16 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     scale learns only at airspeeds of ``v_drag`` (m/s) or more (inf: never): at low airspeed drag
     and airspeed are a product with a vanishing gradient, and an EKF pulls such a scale to zero.
 
-    Returns in ``out`` (13,): the NIS of the force innovation, the NIS of the update, whether the
-    force was used, the model force (world: aerodynamic plus the force-balance gain's correction)
-    and torque (body) at the updated state, the NIS of the power innovations, that correction
-    ``(g_T - 1)(f_aero + f_rotors)`` (world, N).
+    The force measurement is ``fm`` (3,) (N, body: ``m a_B - f_rotors``) less a contact force taken
+    as known, ``fk`` (3,) (N, body; zeros: none): the update and its gate see ``fm - fk``.
+
+    Returns in ``out`` (14,): the NIS of the force innovation (``fm - fk``: the gate's), the NIS of
+    the update, whether the force was used, the model force (world: aerodynamic plus the
+    force-balance gain's correction) and torque (body) at the updated state, the NIS of the power
+    innovations, that correction ``(g_T - 1)(f_aero + f_rotors)`` (world, N), and the force-side
+    contact test's NIS: the smaller of the first and of the measured force's own (``fm``, the known
+    contact left in), so the force that either the wind with the known contact or the wind alone
+    explains is not flagged (equal to the first where ``fk`` is zero).
 
     Cost (each sample runs this): the model's inflow at the airspeed and at the six of the
     central-difference Jacobian is solved in one lockstep pass (:func:`_est_inflow_lockstep`, the
@@ -955,7 +961,7 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
                 H[i, 5] = gT * (f0[i] - fp[i])
     y, Rn = Wk[o_y], Wk[o_rn]
     for i in range(3):
-        y[i] = fm[i] - gT * f0[i]
+        y[i] = fm[i] - fk[i] - gT * f0[i]
         Rn[i] = sig_f[i] ** 2 + (rel_f * abs(f0[i])) ** 2 + 1e-6
     y[2] += (gT - 1.0) * Tn
     for i in range(n):
@@ -978,6 +984,15 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
     # force NIS (before update)
     nis_f = _spd_quad(Sa, 0, 3, y, A, piv, b)
     out[0] = nis_f
+    out[13] = nis_f
+    if fk[0] != 0.0 or fk[1] != 0.0 or fk[2] != 0.0:
+        # the force-side contact test: neither the wind with the known contact nor the wind alone
+        # (the measured force's own NIS, the known contact put back) explains the force
+        y0, y1, y2 = y[0], y[1], y[2]
+        for i in range(3):
+            y[i] += fk[i]
+        out[13] = min(nis_f, _spd_quad(Sa, 0, 3, y, A, piv, b))
+        y[0], y[1], y[2] = y0, y1, y2
     # power NIS (before update); without power measurements (a log that has none) their
     # innovation covariance can be singular
     out[9] = _spd_quad(Sa, 3, n, y[3:], A, piv, b) if use_p else 0.0
@@ -1272,13 +1287,14 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     h_q = buf[9:13]
     R = buf[13:22].reshape((3, 3))
     fm = buf[22:25]
-    wout = buf[25:38]
-    e = buf[38:44]
-    a_prev = buf[44:50]
+    wout = buf[25:39]
+    e = buf[39:45]
+    a_prev = buf[45:51]
     # online adaptation: the wind filter's state carries the model's log-gains (WX (6,)) or not (3,)
-    qg = buf[50:53]
-    gbound = buf[53:56]
-    fmW = buf[56:59]  # the measured external force, world (the wind tracked during contact)
+    qg = buf[51:54]
+    gbound = buf[54:57]
+    fmW = buf[57:60]  # the measured external force, world (the wind tracked during contact)
+    fk = buf[60:63]  # the contact taken as known, body (the wind tracked during contact)
     n_rel = HIST.shape[0] - 1  # the release window (2/K), in samples
     qg[0], qg[1], qg[2] = fp[53], fp[53], fp[54]
     gbound[0], gbound[1], gbound[2] = fp[55], fp[55], fp[56]
@@ -1472,9 +1488,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 if track:
                     for i in range(3):
                         fmW[i] = R[i, 0] * fm[0] + R[i, 1] * fm[1] + R[i, 2] * fm[2]
-                if known:
-                    for i in range(3):
-                        fm[i] -= R[0, i] * S[48] + R[1, i] * S[49] + R[2, i] * S[50]
+                for i in range(3):
+                    fk[i] = R[0, i] * S[48] + R[1, i] * S[49] + R[2, i] * S[50] if known else 0.0
                 # held during contact, also while tracking where the last force was gated out (the
                 # contact may have ended or changed)
                 qw = fp[33] * (fp[34] if contact and (S[52] > 0.5 or not known) else fp[69] if known else 1.0)
@@ -1483,7 +1498,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 learn = (t - t0 >= fp[24] and t >= S[43] + fp[24] and not saturated and not known)
                 for i in range(6):
                     a_prev[i] = S[27 + i]
-                wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, use_f, sig_p, sig_f,
+                wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, fk, use_f, sig_p, sig_f,
                               fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
                               fp[44], fp[45], nit, fp[29], qg, gbound, learn, fp[57], fp[58], fp[59],
                               fp[60], wout, wwork)
@@ -1510,7 +1525,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                         S[12 + i] += dl
                     S[47] = 0.0
                 S[26] = 1.0
-                nis_f = wout[0]
+                nis_f = wout[13]  # the detector's: the measured force, any known contact in it
                 nis_p = S[19]
                 S[25] = 0.0
             elif S[26] < 0.5:

@@ -851,7 +851,7 @@ class Observer:
             if held is not None and all(ok.get(ch, False) for ch in WIND_CHANNELS):
                 use_force = ok.get("acc", False) and in_domain
                 # tracking during contact: past the flag's first window the contact is a known force
-                known = (c_hold if we.params.track_during_contact and wind_gate and use_force
+                known = (c_hold if we.params.tracks_contact and wind_gate and use_force
                          and c_n >= self._release_n else None)
                 wind_state, wo = we.step(st.wind, held, wind_pending, wind_gate, hold=c_gated,
                                          use_force=use_force,
@@ -863,7 +863,7 @@ class Observer:
                                                 and known is None),
                                          f_contact_W=known)
                 c_gated = known is not None and not wo.force_used
-                if we.params.track_during_contact and wind_gate and use_force and wo.f_meas_W is not None:
+                if we.params.tracks_contact and wind_gate and use_force and wo.f_meas_W is not None:
                     # the known contact: the mean of the instantaneous remainder over the flag's first
                     # window (the wind held), then following it with contact_hold_tau
                     r = wo.f_meas_W - wo.f_aero_W
@@ -1147,7 +1147,7 @@ class Observer:
                       restore_wind_lookback=float(self._restore_n),
                       release_torque_keep2=self._release_torque_keep2,
                       release_torque_force_keep2=self._release_torque_fkeep2,
-                      track_during_contact=float(wp.track_during_contact), q_track_factor=wp.q_track_factor,
+                      track_during_contact=float(wp.tracks_contact), q_track_factor=wp.q_track_factor,
                       contact_hold_tau=wp.contact_hold_tau)
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON

@@ -1,6 +1,11 @@
 """The release rule in turbulence: a contact's end seen in the horizontal force and the torque when a
 vertical gust moves the force; the torque check that holds a contact a gust would release; the wind
-restored at a flag's rise; a flag's own drop taken as a release."""
+restored at a flag's rise; a flag's own drop taken as a release.
+
+Each rule is shown on the run it was measured on with the wind held during contact
+(``track_during_contact = false``): the counterfactuals isolate the rule where the held wind needs
+it (tracked, the wind the release rule re-acquires has mostly been followed already).
+"""
 
 import math
 
@@ -19,8 +24,7 @@ def test_flag_drops_when_a_gust_hides_the_force_drop():
     the powers meanwhile pulling the held wind 3 m/s off. The horizontal force and the contact's
     torque (0.088 N·m) both drop cleanly, with no rotor at a limit, and the rule releases on them:
     measured releases 0.15, 0.14, 0.25 s, no false stretch."""
-    sc, run = scenario_run(load_scenario(find_scenario("mismatch_contact_1n")), seed=1004)
-    m = simulate(**run, compiled=True).metrics
+    m = _run("mismatch_contact_1n", 1004)
     print("release times (s):", m["contact_release_times_s"])
     assert len(m["contact_release_times_s"]) == 3
     assert max(m["contact_release_times_s"]) <= 0.3
@@ -28,14 +32,15 @@ def test_flag_drops_when_a_gust_hides_the_force_drop():
 
 
 def _run(name: str, seed: int, **wind) -> dict:
-    """A scenario run's metrics, the ``[wind]`` fields ``wind`` changed."""
+    """A scenario run's metrics, the ``[wind]`` fields ``wind`` changed (the wind held during
+    contact unless ``track_during_contact`` is given)."""
     import dataclasses
 
+    wind.setdefault("track_during_contact", False)
     _, run = scenario_run(load_scenario(find_scenario(name)), seed=seed)
-    if wind:
-        cfg = run["config"]
-        obs = cfg.observer.model_copy(update={"wind": cfg.observer.wind.model_copy(update=wind)})
-        run["config"] = dataclasses.replace(cfg, observer=obs)
+    cfg = run["config"]
+    obs = cfg.observer.model_copy(update={"wind": cfg.observer.wind.model_copy(update=wind)})
+    run["config"] = dataclasses.replace(cfg, observer=obs)
     return simulate(**run, compiled=True).metrics
 
 

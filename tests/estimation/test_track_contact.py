@@ -78,7 +78,7 @@ def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0
     assert m["contact_force_rmse_N"] == pytest.approx(0.49, abs=0.05)
     assert m["wind_rmse_m_s"] == pytest.approx(0.93, abs=0.1)
-    off = _run(1005, compiled=False).metrics
+    off = _run(1005, compiled=False, track_during_contact=False).metrics  # the wind held
     assert off["contact_latched"] and off["contact_release_times_s"][0] == pytest.approx(2.77, abs=0.05)
     assert off["contact_force_rmse_N"] == pytest.approx(0.84, abs=0.05)
     assert off["wind_rmse_m_s"] == pytest.approx(1.72, abs=0.1)
@@ -93,3 +93,14 @@ def test_tracking_settings_are_validated(field, value):
     with pytest.raises(ParameterError, match="wind.track_during_contact"):
         WindEstimatorParams(method="power", track_during_contact=True)
     WindEstimatorParams(contact_hold_tau=math.inf)  # inf: the known contact fixed after its first window
+
+
+def test_tracking_is_the_default_where_the_force_is_in_the_filter():
+    """Unset, ``track_during_contact`` is on for the methods that use the force measurement and off
+    (not an error) for those that do not; False holds the wind."""
+    assert WindEstimatorParams().tracks_contact
+    assert WindEstimatorParams(method="force").tracks_contact
+    assert not WindEstimatorParams(method="power").tracks_contact
+    assert not WindEstimatorParams(method="mlp").tracks_contact
+    assert not WindEstimatorParams(track_during_contact=False).tracks_contact
+    assert WindEstimatorParams(method="fusion", track_during_contact=True).tracks_contact

@@ -232,15 +232,22 @@ def test_strong_wind_from_the_start_is_acquired_not_taken_for_contact():
     assert not L.det_contact_flag.any()
 
 
+@pytest.mark.parametrize("track", [None, False], ids=["tracked", "held"])
 @pytest.mark.parametrize("seed", [1, 2, 3])
-def test_contact_flag_drops_promptly_although_the_wind_changed_during_the_contact(seed):
-    """A 2 N push (4-7 s) while the wind rises from 8 to 10 m/s (5-6 s): the wind is held during the
-    contact, so when the push ends the stale wind would keep the remainder up. The release rule sees
-    the step drop of the external force (here of the contact estimate itself, 20 ms sooner),
-    restarts the contact estimate and re-acquires the wind: the flag is down 0.13-0.14 s after the
-    push ends (measured), against 0.46-0.51 s without the rule. With seed 3 the roll torque of the
-    manoeuvre after the push still shows as the detectors re-arm (0.44 s, two samples): within the
-    sweeps' 0.5 s settle margin, so no stretch counts as false beyond it."""
+def test_contact_flag_drops_promptly_although_the_wind_changed_during_the_contact(seed, track):
+    """A 2 N push (4-7 s) while the wind rises from 8 to 10 m/s (5-6 s). Held during the contact
+    (``track_during_contact = false``) the wind stays at 8 m/s; tracked (the default) it follows the
+    force less the known contact, to 9.6 m/s at the push's end (the known contact ``c_W`` moved by
+    0.1 N meanwhile). Either way the stale wind would keep the remainder up when the push ends.
+    The release rule sees the step drop of the external force (here of the contact estimate
+    itself), restarts the contact estimate and re-acquires the wind: the flag is down 0.13-0.15 s
+    after the push ends (measured, both rules), against 0.50-0.53 s without the rule (the remainder
+    decaying below the threshold; tracked, the force test takes a force the wind alone explains
+    as no contact: with only the known contact taken out it kept the flag up past the run's end,
+    1.5 s). With
+    seeds 1 and 3 the roll torque of the manoeuvre after the push still shows as the detectors
+    re-arm (two samples): within the sweeps' 0.5 s settle margin, so no stretch counts as false
+    beyond it."""
     from aerowrench.aero.wind import WindSteps
     from aerowrench.plant.disturbances import Box, PointForce
 
@@ -249,12 +256,15 @@ def test_contact_flag_drops_promptly_although_the_wind_changed_during_the_contac
     push = PointForce((0.0, 2.0, 0.0), (0.0, 0.0, 0.0), Box(4.0, 7.0), kind="contact")
     out = {}
     for frac in (0.5, 0.999999):  # the default, and the rule as good as off
-        L = _wind_hover(wind, [push], duration=8.5, seed=seed, release_fraction=frac)
+        L = _wind_hover(wind, [push], duration=8.5, seed=seed, release_fraction=frac,
+                        track_during_contact=track)
         t, f = L.t.to_numpy(), L.det_contact_flag.to_numpy()
         assert f[(t > 4.1) & (t < 7.0)].all(), "held through the contact"
         assert not f[t < 4.0].any()
-        out[frac] = t[np.flatnonzero(~f & (t >= 7.0))[0]] - 7.0  # the first sample down
+        down = np.flatnonzero(~f & (t >= 7.0))
+        assert len(down), f"release_fraction {frac}: the flag never dropped"
+        out[frac] = t[down[0]] - 7.0  # the first sample down
         if frac == 0.5:
             assert not f[t >= 7.5].any()
-    assert out[0.5] < 0.17
-    assert out[0.999999] > 0.4
+    assert out[0.5] == pytest.approx(0.14, abs=0.02)
+    assert out[0.999999] == pytest.approx(0.515, abs=0.03)

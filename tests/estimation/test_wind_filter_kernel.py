@@ -29,8 +29,8 @@ def _model(w, v, d_xy, cd_area, eta):
     return f, m, P
 
 
-def numpy_ekf_step(x, P, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, rel_f, gate, kf_veh, qg, bound,
-                   adapt, t_vz, sig_vz, v_drag, v_learn):
+def numpy_ekf_step(x, P, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_f, rel_f, gate, kf_veh, qg,
+                   bound, adapt, t_vz, sig_vz, v_drag, v_learn):
     """One predict + update of the wind EKF (kernels.wind_ekf_step's documentation), in numpy."""
     x, P = x.copy(), P.copy()
     mo = MODEL
@@ -68,11 +68,13 @@ def numpy_ekf_step(x, P, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
         H[3:, 4] = P0 - mo.p_idle
         if vr @ vr >= v_drag**2:
             H[:3, 5] = gT * (f0 - _model(w, vr, 0.0, 0.0, et)[0])
-    y = np.concatenate([fm - gT * f0, Pm - P0])
+    y = np.concatenate([fm - fk - gT * f0, Pm - P0])
     y[2] += (gT - 1.0) * Tn
     Rn = np.concatenate([sig_f**2 + (rel_f * np.abs(f0)) ** 2 + 1e-6, sig_p**2])
     S = H @ P @ H.T + np.diag(Rn)
     nis_f = y[:3] @ np.linalg.solve(S[:3, :3], y[:3])
+    # the contact test's: the smaller of that and the NIS with the known contact left in
+    nis_c = min(nis_f, (y[:3] + fk) @ np.linalg.solve(S[:3, :3], y[:3] + fk)) if np.any(fk) else nis_f
     nis_p = y[3:] @ np.linalg.solve(S[3:, 3:], y[3:]) if use_p else 0.0
     force_in = use_f and nis_f < gate
     learn = p > 0 and adapt and force_in and vr @ vr <= v_learn**2
@@ -102,7 +104,7 @@ def numpy_ekf_step(x, P, q, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, r
         dxy, cda, et = mo.d_xy * sD, mo.cd_area * sD, mo.eta / gP
     f, m, _ = _model(w, R.T @ (v_W - x[:3]), dxy, cda, et)
     corr = R @ ((gT - 1.0) * (f - np.array([0.0, 0.0, Tn])))
-    out = np.concatenate([[nis_f, nis, float(force_in)], R @ f + corr, m, [nis_p], corr])
+    out = np.concatenate([[nis_f, nis, float(force_in)], R @ f + corr, m, [nis_p], corr, [nis_c]])
     return x, P, out
 
 
@@ -128,16 +130,17 @@ def test_wind_ekf_step_matches_numpy_transcription(adapt):
         R = quat_to_rotmat(qv / np.linalg.norm(qv))
         w = 560.0 * (1.0 + rng.normal(0.0, 0.1, n))
         v_W, fm = rng.normal(0.0, 4.0, 3), rng.normal(0.0, 1.0, 3)
+        fk = np.zeros(3) if trial % 4 == 0 else rng.normal(0.0, 1.0, 3)  # a contact taken as known
         Pm, sig_p = rng.uniform(5.0, 60.0, n), rng.uniform(0.2, 2.0, n)
         use_p, use_f, learn = bool(trial & 1), bool(trial & 2) or trial % 3 == 0, bool(trial & 4)
         dt = 0.0 if trial % 7 == 0 else 0.004
         gate = math.inf if trial % 5 == 0 else 12.0
         v_drag = 1.0 if trial % 3 == 0 else math.inf
-        args = (pa.q_wind, dt, R, v_W, w, Pm, use_p, fm, use_f, sig_p, sig_f, pa.model_rel_force, gate)
+        args = (pa.q_wind, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_f, pa.model_rel_force, gate)
         tail = (MODEL.k_f, qg, bound, learn, pa.adapt_vertical_window, pa.adapt_vertical_sigma, v_drag,
                 pa.adapt_max_airspeed)
         xr, Pr, outr = numpy_ekf_step(x, P, *args, *tail)
-        xk, Pk, outk = x.copy(), P.copy(), np.zeros(13)
+        xk, Pk, outk = x.copy(), P.copy(), np.zeros(14)
         mo = MODEL
         kernels.wind_ekf_step(xk, Pk, *args, mo.k_f, mo.rho, mo.rotor_area, RPOS, mo.d_xy, mo.d_z, mo.cd_area,
                               mo.k_inflow, mo.eta, mo.p_idle, INFLOW_NEWTON, *tail, outk)

@@ -14,10 +14,13 @@ Methods (``method=``), all run every control step on measurements only:
               airspeed from rotor speeds, powers, attitude and the external force, low-pass
               filtered (τ = 0.3 s).
 ``"fusion"``  (default) one extended Kalman filter on the wind ``w_W`` (random walk) with
-              both measurement sets: powers always, the force only while no contact is
-              flagged *and* its innovation is consistent with the powers (gate). The
-              horizontal direction then comes from the force and is held, with the
-              magnitude still tracked by power, during contact.
+              both measurement sets: powers always, the force where its innovation is
+              consistent with the powers (gate) and no contact is flagged -- or, during a
+              contact (``track_during_contact``, on by default for ``"force"`` and
+              ``"fusion"``), the force less the contact taken as a known force. With the
+              wind held during contact (``track_during_contact=False``) the horizontal
+              direction comes from the force and is held, with the magnitude still tracked
+              by power, during contact.
 
 The filter's force innovation is also the force-side contact test: a push through the
 centre of mass makes no torque, but the airspeed it implies disagrees with the powers.
@@ -219,9 +222,12 @@ class WindEstimatorParams:
         error grows with the airspeed (on the model's own plant, gains learnt at 4.6 m/s in
         turbulence went to ×1.036 / ×0.974); a limit of 3 m/s was measured, and was not better on
         balance (docs/wind.md).
-    track_during_contact : bool
+    track_during_contact : bool or None
         Keep using the force in the wind filter while a contact is flagged (in
-        :class:`~aerowrench.observer.Observer`; off by default): once the flag has been up for the
+        :class:`~aerowrench.observer.Observer`). None (the default): on for the methods ``"force"``
+        and ``"fusion"``, off for ``"power"`` and ``"mlp"`` (no force measurement in the filter;
+        :attr:`tracks_contact` is the resolved setting); False: the wind held during a contact
+        (the rule before tracking). Once the flag has been up for the
         release window ``2/K``, the contact is taken as a known, slowly varying force ``c_W`` (N,
         world): the mean over that window of the instantaneous remainder ``m a − f_rotors − f_aero``
         (the wind held meanwhile), then following it with ``contact_hold_tau``. The filter is fed
@@ -229,7 +235,11 @@ class WindEstimatorParams:
         q_track_factor`` and through the force gate, so the wind keeps tracking turbulence during a
         long contact; when the contact ends the measured force steps by ``−c_W``, which the gate
         keeps out (the wind is held again while it does: the contact may have ended) and the
-        release rule sees. The model's gains do not learn meanwhile. The compiled observer
+        release rule sees. The detectors' force test takes the smaller of the NIS with ``c_W``
+        taken out and with it left in (a force that either the wind with the known contact or the
+        wind alone explains is no sign of a contact), so a contact the release rule misses drops
+        with its remainder as with the wind held, not only once ``c_W`` has decayed. The model's
+        gains do not learn meanwhile. The compiled observer
         (:func:`aerowrench.kernels.observer_run`) runs the same rule.
     contact_hold_tau : float
         Time constant (s, > 0) with which that known contact force follows the remainder after its
@@ -276,7 +286,7 @@ class WindEstimatorParams:
     adapt_drag_airspeed: float = 3.0
     adapt_max_airspeed: float = math.inf
     adapt_bound_drag: float = 0.7
-    track_during_contact: bool = False
+    track_during_contact: bool | None = None
     contact_hold_tau: float = 1.0
     q_track_factor: float = 0.1
 
@@ -313,11 +323,19 @@ class WindEstimatorParams:
         if not (self.contact_hold_tau > 0):  # inf: fixed after its first window
             raise ParameterError("wind.contact_hold_tau", f"must be > 0 (inf: fixed), got "
                                  f"{self.contact_hold_tau!r}")
-        if self.track_during_contact and self.method not in ("force", "fusion"):
+        if self.track_during_contact is True and self.method not in ("force", "fusion"):
             raise ParameterError("wind.track_during_contact", f"needs the method 'force' or 'fusion' (the "
                                  f"force measurement in the filter), got {self.method!r}")
         if self.release_fraction >= 1.0:
             raise ParameterError("wind.release_fraction", f"must be < 1, got {self.release_fraction!r}")
+
+    @property
+    def tracks_contact(self) -> bool:
+        """Whether the wind is tracked during a contact: ``track_during_contact``, its default (None)
+        resolved by the method (on for ``"force"`` and ``"fusion"``)."""
+        if self.track_during_contact is None:
+            return self.method in ("force", "fusion")
+        return self.track_during_contact
 
 
 class WindState(NamedTuple):
@@ -346,12 +364,16 @@ class WindOutput(NamedTuple):
     ----------
     wind_W : (3,) m/s, world NED
     f_aero_W : (3,) N, world; m_aero_B : (3,) N·m, body -- the model at the estimated airspeed
-    nis_force : float, normalised innovation squared of the force measurement (3 dof)
+    nis_force : float, normalised innovation squared of the force measurement (3 dof); with a
+        contact force taken as known, the smaller of the NIS with it taken out and with it left in
+        (what the detectors test: a force that neither the wind with the known contact nor the
+        wind alone explains)
     force_used : bool, whether the force measurement entered the update (not gated out)
     f_gain_W : (3,) N, world -- the force-balance gain's correction included in ``f_aero_W`` (zero without
         adaptation): not aerodynamic, so the detectors' relative model error leaves it out
     f_meas_W : (3,) N, world -- the instantaneous external force measured, ``R (m a_B - f_rotors)``
-        (any known contact force not taken out); only with ``track_during_contact`` (else None)
+        (any known contact force not taken out); only where the wind is tracked during contact
+        (:attr:`WindEstimatorParams.tracks_contact`; else None)
     """
 
     wind_W: np.ndarray
@@ -410,12 +432,12 @@ class WindEstimator:
         self.rpos = np.ascontiguousarray(model.rotor_positions, float)
         self._sensors = sensors
         n = vehicle.n_rotors
-        self._R, self._fm, self._sigp, self._out = np.empty((3, 3)), np.empty(3), np.empty(n), np.zeros(13)
+        self._R, self._fm, self._sigp, self._out = np.empty((3, 3)), np.empty(3), np.empty(n), np.zeros(14)
         pa = self.params
         self.adapting = pa.adapt and pa.method in ("force", "fusion")  # the gains learn from the force
         self._qg = np.array([pa.adapt_q, pa.adapt_q, pa.adapt_q_drag])
         self._gbound = np.array([pa.adapt_bound, pa.adapt_bound, pa.adapt_bound_drag])
-        self._zeros_n = np.zeros(n)
+        self._zeros_n, self._zeros3 = np.zeros(n), np.zeros(3)
         self.reset()
 
     def initial_state(self) -> WindState:
@@ -483,15 +505,14 @@ class WindEstimator:
         sp = self._sensors
         wind_prep(np.asarray(meas.q_WB, float), w, np.asarray(meas.acc_B, float), self.vehicle.mass,
                   self.vehicle.k_f, Pm, sp.power_noise_rel, sp.power_noise_abs, p.power_model_W, R, fm, sig_p)
-        f_meas_W = R @ fm if p.track_during_contact else None
-        if known:
-            fm -= R.T @ np.asarray(f_contact_W, float)
+        f_meas_W = R @ fm if p.tracks_contact else None
+        fk = R.T @ np.asarray(f_contact_W, float) if known else self._zeros3
         mo = self.model
         x, P = state.x.copy(), state.P.copy()  # the kernel updates in place
         q = p.q_wind * (p.q_contact_factor if contact and (hold or not known) else
                         p.q_track_factor if known else 1.0)
         gate = self.gate if (p.method == "fusion" and not converging) else np.inf
-        wind_ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, use_f, sig_p,
+        wind_ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, fk, use_f, sig_p,
                       self.sig_f, p.model_rel_force, gate,
                       mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
                       mo.eta, mo.p_idle, INFLOW_NEWTON, self.vehicle.k_f, self._qg, self._gbound, adapt,
@@ -501,7 +522,7 @@ class WindEstimator:
         if use_p:
             nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)
         return (WindState(x, P, nis_p, True),
-                WindOutput(x[:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[0]), bool(out[2]),
+                WindOutput(x[:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[13]), bool(out[2]),
                            out[10:13].copy(), f_meas_W))
 
     # ------------------------------------------------------------ stateful wrapper

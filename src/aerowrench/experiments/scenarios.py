@@ -269,8 +269,9 @@ class WindEstimationSpec(_M):
     adapt: bool = Field(False, description="online adaptation of the model's force-balance and power "
                         "gains in contact-free flight")
     adapt_drag: bool = Field(False, description="with adapt: also a drag scale (needs manoeuvres)")
-    track_during_contact: bool = Field(False, description="keep tracking the wind during a flagged "
-                                       "contact, the contact taken as a known force")
+    track_during_contact: bool | None = Field(None, description="keep tracking the wind during a flagged "
+                                              "contact, the contact taken as a known force (default: on "
+                                              "for the methods force and fusion; false: the wind held)")
 
 
 class ForceSpec(_M):
