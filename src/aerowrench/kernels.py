@@ -1161,7 +1161,8 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "adapt_max_airspeed", "release_floor_m2", "release_torque_veto2", "release_on_drop",
                "restore_wind_onset", "restore_wind_lookback",
                "release_torque_keep2", "release_torque_force_keep2", "track_during_contact",
-               "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro")
+               "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro",
+               "track_min_airspeed")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
@@ -1475,6 +1476,12 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 # the wind tracked during contact: past the flag's first window the contact is a
                 # known force c (S[48:51], world), the mean remainder over that window, then following it
                 track = fp[68] > 0.5 and contact and use_force
+                if track:  # from track_min_airspeed on (the estimated airspeed)
+                    va2 = 0.0
+                    for i in range(3):
+                        d = h_vel[i] - WX[i]
+                        va2 += d * d
+                    track = va2 >= fp[73] * fp[73]
                 known = track and S[51] >= n_rel
                 # start-up and re-acquisition: every force sample is used, none gated out
                 gate = math.inf if (t - t0 < fp[24] or reacquiring) else fp[36]

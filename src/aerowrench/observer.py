@@ -755,6 +755,8 @@ class Observer:
                             else 2.0 / min(min(self.gains.k_f), min(self.gains.k_m)))
         self._det = _DetectorModel(chi2.info, chi2.threshold, var0, rel2, config.seed_threshold, gate, pgate,
                                    ptest, arm_time)
+        self._track_v2 = (math.inf if self.wind_estimator is None
+                          else self.wind_estimator.params.track_min_airspeed ** 2)
         self.localiser = None
         if config.localisation is not None or hull is not None:
             from .contact.localisation import ContactLocaliser
@@ -850,9 +852,12 @@ class Observer:
                 c_hold, c_n, c_gated = None, 0, False
             if held is not None and all(ok.get(ch, False) for ch in WIND_CHANNELS):
                 use_force = ok.get("acc", False) and in_domain
-                # tracking during contact: past the flag's first window the contact is a known force
-                known = (c_hold if we.params.tracks_contact and wind_gate and use_force
-                         and c_n >= self._release_n else None)
+                # tracking during contact (from track_min_airspeed on): past the flag's first window
+                # the contact is a known force
+                v_r = np.asarray(held.v_W, dtype=float) - st.wind.x[:3]
+                track = (we.params.tracks_contact and wind_gate and use_force
+                         and float(v_r @ v_r) >= self._track_v2)
+                known = c_hold if track and c_n >= self._release_n else None
                 wind_state, wo = we.step(st.wind, held, wind_pending, wind_gate, hold=c_gated,
                                          use_force=use_force,
                                          # a rotor beyond the model's speeds: its power says nothing either
@@ -863,7 +868,7 @@ class Observer:
                                                 and known is None),
                                          f_contact_W=known)
                 c_gated = known is not None and not wo.force_used
-                if we.params.tracks_contact and wind_gate and use_force and wo.f_meas_W is not None:
+                if track and wo.f_meas_W is not None:
                     # the known contact: the mean of the instantaneous remainder over the flag's first
                     # window (the wind held), then following it with contact_hold_tau
                     r = wo.f_meas_W - wo.f_aero_W
@@ -1148,7 +1153,7 @@ class Observer:
                       release_torque_keep2=self._release_torque_keep2,
                       release_torque_force_keep2=self._release_torque_fkeep2,
                       track_during_contact=float(wp.tracks_contact), q_track_factor=wp.q_track_factor,
-                      contact_hold_tau=wp.contact_hold_tau)
+                      contact_hold_tau=wp.contact_hold_tau, track_min_airspeed=wp.track_min_airspeed)
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 

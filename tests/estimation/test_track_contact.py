@@ -104,3 +104,25 @@ def test_tracking_is_the_default_where_the_force_is_in_the_filter():
     assert not WindEstimatorParams(method="mlp").tracks_contact
     assert not WindEstimatorParams(track_during_contact=False).tracks_contact
     assert WindEstimatorParams(method="fusion", track_during_contact=True).tracks_contact
+
+
+def test_light_air_holds_the_wind_during_a_contact():
+    """Below ``track_min_airspeed`` (5 m/s) the wind is held during a contact: ``calm_push`` (a 2 N
+    push in calm air) gives the held rule's log exactly, and its wind moves 0.32 m/s during the push;
+    tracked from zero airspeed the filter takes up model error at the pushed attitude and moves the
+    wind 0.41 m/s (measured). Invalid settings name the field."""
+    def run(**wind):
+        _, r = scenario_run(load_scenario(find_scenario("calm_push")))
+        cfg = r["config"]
+        obs = cfg.observer.model_copy(update={"wind": cfg.observer.wind.model_copy(update=wind)})
+        r["config"] = dataclasses.replace(cfg, observer=obs)
+        return simulate(**r)
+
+    default, held, low = run(), run(track_during_contact=False), run(track_min_airspeed=0.0)
+    cols = [c for c in default.log.columns if c.startswith(("est_", "det_"))]
+    np.testing.assert_array_equal(default.log[cols].to_numpy(float), held.log[cols].to_numpy(float))
+    assert default.metrics["wind_shift_during_contact_m_s"] == pytest.approx(0.32, abs=0.03)
+    assert low.metrics["wind_shift_during_contact_m_s"] == pytest.approx(0.41, abs=0.03)
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ParameterError, match="wind.track_min_airspeed"):
+            WindEstimatorParams(track_min_airspeed=bad)

@@ -250,6 +250,13 @@ class WindEstimatorParams:
         random walk at a tenth of its intensity). Near zero airspeed the force hardly sees the wind,
         and at the full process noise the filter's own noise moved the wind by 0.35-0.42 m/s during
         the push of ``calm_push`` (0.18-0.29 m/s at 0.1).
+    track_min_airspeed : float
+        Airspeed (m/s, ≥ 0; the estimated one, ``|v_W - w_W|``) from which the wind is tracked
+        during a contact (below it, held). In light air the force hardly sees the wind and what the
+        tracking takes up is mostly a changing contact: a press that grows against a wall at 3 m/s
+        went into the wind (contact force 0.83 N of 1.45 N), and in ``calm_push`` the wind drifted
+        0.41 m/s (0.32 m/s held). 5 m/s: the turbulence that moves the wind during a contact grows
+        with it (the latched runs of the 1 N contact sweep were at 10-12 m/s).
     """
 
     method: str = "fusion"
@@ -289,6 +296,7 @@ class WindEstimatorParams:
     track_during_contact: bool | None = None
     contact_hold_tau: float = 1.0
     q_track_factor: float = 0.1
+    track_min_airspeed: float = 5.0
 
     def __post_init__(self):
         if self.method not in WIND_METHODS:
@@ -320,6 +328,9 @@ class WindEstimatorParams:
         if not (0.0 < self.release_torque_force_keep <= 1.0):
             raise ParameterError("wind.release_torque_force_keep", f"must be in (0, 1], got "
                                  f"{self.release_torque_force_keep!r}")
+        if not (math.isfinite(self.track_min_airspeed) and self.track_min_airspeed >= 0):
+            raise ParameterError("wind.track_min_airspeed", f"must be finite and >= 0, got "
+                                 f"{self.track_min_airspeed!r}")
         if not (self.contact_hold_tau > 0):  # inf: fixed after its first window
             raise ParameterError("wind.contact_hold_tau", f"must be > 0 (inf: fixed), got "
                                  f"{self.contact_hold_tau!r}")

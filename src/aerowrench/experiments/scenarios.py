@@ -272,6 +272,9 @@ class WindEstimationSpec(_M):
     track_during_contact: bool | None = Field(None, description="keep tracking the wind during a flagged "
                                               "contact, the contact taken as a known force (default: on "
                                               "for the methods force and fusion; false: the wind held)")
+    track_min_airspeed: float | None = Field(None, ge=0, description="m/s: the estimated airspeed from "
+                                             "which the wind is tracked during a contact (held below "
+                                             "it); default 5")
 
 
 class ForceSpec(_M):
@@ -586,6 +589,8 @@ class Scenario(_M):
                               model_rel_force=we.model_rel_force, power_test=we.power_test,
                               adapt=we.adapt, adapt_drag=we.adapt_drag,
                               track_during_contact=we.track_during_contact)
+            if we.track_min_airspeed is not None:
+                kw["wind"]["track_min_airspeed"] = we.track_min_airspeed
         if localise:
             guards = bool(self.world and self.world.guards)
             kw["localisation"] = dict(hull="vehicle+guards" if guards else "vehicle")
