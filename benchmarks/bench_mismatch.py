@@ -29,6 +29,7 @@ Usage::
     python benchmarks/bench_mismatch.py --quick --adapt    # the observer adapting its model online
     python benchmarks/bench_mismatch.py --adapt --hold     # the wind held during contact (not tracked)
     python benchmarks/bench_mismatch.py --adapt --adapt-drag-all   # the drag scale learnt in every part
+    python benchmarks/bench_mismatch.py --adapt --onset 2 1e-3     # with the onset confirmation rule
 
 The wind is tracked during a contact by default (``[wind] track_during_contact``); ``--hold`` runs
 the rule before it (the wind held while a contact is flagged), ``--track`` states the default.
@@ -80,7 +81,7 @@ WINDOW_S = 0.1
 
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
-    i, part, n, mm, adapt, track, drag_all = args  # track: None (the scenario's), True or False
+    i, part, n, mm, adapt, track, drag_all, onset = args  # track: None (the scenario's), True or False
     sc = load_scenario(find_scenario(part))
     update = {"mismatch": MismatchSpec(**mm)}
     we = {}
@@ -92,6 +93,8 @@ def _part(args):
             we["adapt_drag"] = True
     if track is not None:  # track_during_contact = true / false
         we["track_during_contact"] = track
+    if onset is not None:  # onset_confirm / onset_level
+        we["onset_confirm"], we["onset_level"] = onset
     if we:
         update["wind_estimation"] = sc.wind_estimation.model_copy(update=we)
     sc = sc.model_copy(update=update)
@@ -181,14 +184,17 @@ def main(argv=None) -> None:
                       "the default)")
     rule.add_argument("--hold", dest="track", action="store_const", const=False,
                       help="the wind held during a contact ([wind] track_during_contact = false)")
+    ap.add_argument("--onset", nargs=2, metavar=("N", "LEVEL"), default=None,
+                    help="onset confirmation ([wind] onset_confirm = N, onset_level = LEVEL; N = 0: off)")
     a = ap.parse_args(argv)
+    onset = None if a.onset is None else (int(a.onset[0]), float(a.onset[1]))
     if a.adapt_drag_all and not a.adapt:
         ap.error("--adapt-drag-all needs --adapt")
     cases = [c for c in CASES if a.cases is None or c[0] in a.cases]
     if not cases:
         ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
     counts = RUNS["quick" if a.quick else "full"]
-    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all) for i, (_, mm) in enumerate(cases)
+    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all, onset) for i, (_, mm) in enumerate(cases)
             for part, n in zip(PARTS, counts, strict=True)]
     jobs.sort(key=lambda j: -j[2] * SECONDS[j[1]])  # longest first
     t0 = time.perf_counter()
@@ -203,7 +209,8 @@ def main(argv=None) -> None:
           f"1 N contacts/steady after a manoeuvre = {'/'.join(map(str, counts))}; estimator: nominal model"
           f"{', adapted online (drag scale: ' if a.adapt else ''}"
           f"{('every part' if a.adapt_drag_all else 'after the manoeuvre') + ')' if a.adapt else ''}"
-          f"{', wind held during contact' if a.track is False else ', wind tracked during contact'}, "
+          f"{', wind held during contact' if a.track is False else ', wind tracked during contact'}"
+          f"{f', onset confirmation {onset[0]} above p = {onset[1]:g}' if onset and onset[0] else ''}, "
           f"fused contact flag; "
           f"{wall:.0f} s wall)")
     print(format_table(rows))
@@ -211,7 +218,7 @@ def main(argv=None) -> None:
         per_case = dict(zip(PARTS, counts, strict=True))
         drag = "every part" if a.adapt_drag_all else (MANOEUVRE if a.adapt else "none")
         write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "adapt_drag": drag,
-                            "track": a.track is not False,
+                            "track": a.track is not False, "onset": None if onset is None else list(onset),
                             "runs_per_case": per_case, "wall_s": wall,
                             "cases": [{"case": n, "mismatch": mm, **f}
                                       for (n, f), (_, mm) in zip(rows, cases, strict=True)]})

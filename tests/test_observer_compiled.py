@@ -218,3 +218,32 @@ def test_compiled_equals_step_with_online_adaptation(windy, method):
     assert WX.shape == (7,) and np.allclose(obs_a.state.wind.x, WX, rtol=0, atol=1e-9)
     assert abs(WX[3]) > 1e-4  # the force-balance gain learnt something
     assert ref["det_contact_flag"].any()
+
+
+
+@pytest.fixture(scope="module")
+def soft():
+    """A 0.2 N push through the centre of mass at 2.0-2.6 s in 3 m/s of wind (faults before it): its
+    first force NIS (14.9) is below the gate (28.6), and the wind filter takes the push for wind."""
+    ocfg = ObserverConfig(k_f=5.0, wind={"model": "seed"}, calibration_runs=8)
+    cfg = SimConfig(duration=3.0, observer=ocfg, controller_gains=GAINS, sensors=REALISTIC, seed=5,
+                    faults=FAULTS[:6])
+    push = PointForce((0.0, -0.2, 0.0), (0.0, 0.0, 0.0), Box(2.0, 2.6), kind="contact")
+    return _arrays(simulate(SEED, Hover((0.0, 0.0, -1.0)), [push], cfg, wind=ConstantWind(3.0, 0.5)).log)
+
+
+@pytest.mark.parametrize("adapt", [False, True])
+def test_compiled_equals_step_with_onset_confirmation(soft, adapt):
+    """The onset confirmation (``onset_confirm`` 3, ``onset_level`` 0.01): force samples above the
+    lower level held out of the wind filter, three in a row raising the ``nis`` flag below the gate;
+    both paths agree. The soft push is flagged at its third sample (NIS 14.9, 12.3, 11.5, measured),
+    never without the rule (NIS 14.9, 3.2, 1.7: taken for wind)."""
+    kw = dict(arm_time=0.5, adapt=adapt, adapt_max_airspeed=10.0, onset_confirm=3, onset_level=0.01)
+    obs_a, obs_b = _observer("momentum", "fusion", **kw), _observer("momentum", "fusion", **kw)
+    ref, _ = _agree(obs_a, obs_b, soft)
+    t, gate = soft["t"], obs_a.wind_estimator.gate
+    assert (ref["det_nis_flag"] & (ref["det_nis_stat"] <= gate)).any()  # where the gate alone would not
+    on = np.flatnonzero(ref["det_contact_flag"] & (t >= 2.0))
+    assert t[on[0]] == pytest.approx(2.02, abs=1e-6)
+    off = _observer("momentum", "fusion", **{**kw, "onset_confirm": 0}).run(soft)
+    assert not (off["det_contact_flag"] & (t >= 2.0)).any()

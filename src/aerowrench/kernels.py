@@ -1162,15 +1162,19 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "restore_wind_onset", "restore_wind_lookback",
                "release_torque_keep2", "release_torque_force_keep2", "track_during_contact",
                "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro",
-               "track_min_airspeed")
+               "track_min_airspeed", "onset_gate", "onset_confirm")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
              "pending": 24, "wind_pending": 25, "has_aero": 26, "aero": 27, "valid": 33,
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
              "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47, "c_hold_W": 48, "c_n": 51,
-             "c_gated": 52, "prev_gyro": 53, "imu_raw": 56, "imu_since": 62, "imu_has": 64}
-OBS_STATE_SIZE = 66
+             "c_gated": 52, "prev_gyro": 53, "imu_raw": 56, "imu_since": 62, "imu_has": 64,
+             "onset_n": 66}
+OBS_STATE_SIZE = 67
+#: slots of the onset confirmation (``onset_confirm``): its lower level and count in ``fp``, its run in ``S``
+OBS_ONSET_GATE = OBS_FPARAMS.index("onset_gate")
+_S_ONSET_N = OBS_STATE["onset_n"]
 #: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
 OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
@@ -1463,6 +1467,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         # 1. wind and the model's aerodynamic wrench
         nis_f = 0.0
         nis_p = 0.0
+        onset_n = 0.0
         S[25] += dt
         reacquiring = t < S[43]
         if wind_mode:
@@ -1484,7 +1489,10 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     track = va2 >= fp[73] * fp[73]
                 known = track and S[51] >= n_rel
                 # start-up and re-acquisition: every force sample is used, none gated out
-                gate = math.inf if (t - t0 < fp[24] or reacquiring) else fp[36]
+                converging = t - t0 < fp[24] or reacquiring
+                gate = math.inf if converging else fp[36]
+                if not (known or converging):  # onset confirmation: above the lower level, held out
+                    gate = min(gate, fp[OBS_ONSET_GATE])
                 wdt = S[25]
                 use_p = use_power and method != 1 and held_pw
                 use_f = use_force and method != 0 and (known or not contact)
@@ -1534,6 +1542,11 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 S[26] = 1.0
                 nis_f = wout[13]  # the detector's: the measured force, any known contact in it
                 nis_p = S[19]
+                # onset confirmation: the samples in a row above the lower level, from a sample with no
+                # contact flagged (a run that has confirmed goes on through the contact it raised)
+                if ((not contact or S[_S_ONSET_N] >= fp[OBS_ONSET_GATE + 1]) and use_force and not converging
+                        and nis_f > fp[OBS_ONSET_GATE]):
+                    onset_n = S[_S_ONSET_N] + 1.0
                 S[25] = 0.0
             elif S[26] < 0.5:
                 for i in range(6):
@@ -1541,6 +1554,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 for i in range(3):
                     S[44 + i] = 0.0
                 S[26] = 1.0
+        S[_S_ONSET_N] = onset_n
         has_aero = S[26] > 0.5
         # 2. the external wrench
         S[24] += dt
@@ -1716,7 +1730,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 am = S[27 + i] - S[44 + i] if i < 3 else S[27 + i]
                 d2 += e[i] * e[i] / (var0[i] + fp[20] * am * am)
             c_flag = armed and d2 > fp[19]
-            n_flag = armed and nis_f > fp[22]
+            n_flag = armed and (nis_f > fp[22] or 0.0 < fp[OBS_ONSET_GATE + 1] <= onset_n)
             p_flag = armed and power_test and nis_p > fp[23]
             fused = c_flag or n_flag or p_flag
         for i in range(3):

@@ -493,6 +493,9 @@ class ObserverState(NamedTuple):
         held again (the contact may have ended or changed) until the force is back in the gate
     repeat : dict, channel -> (t, value): since when the accelerometer / gyro has read this value
         exactly (the stuck-sensor test)
+    onset_n : int, samples in a row whose force NIS exceeded the onset confirmation's lower level
+        (``onset_confirm``; 0 while off): a run starts with no contact flagged and, once it has
+        confirmed, goes on through the contact it raised
     """
 
     wrench: EstimatorState
@@ -514,6 +517,7 @@ class ObserverState(NamedTuple):
     c_n: int = 0
     c_gated: bool = False
     repeat: dict | None = None
+    onset_n: int = 0
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -533,7 +537,7 @@ class _DetectorModel:
 
 
 def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, nis_power: float,
-           armed: bool) -> tuple[tuple[DetectorOutput, ...], bool]:
+           armed: bool, onset: bool = False) -> tuple[tuple[DetectorOutput, ...], bool]:
     """Every detector on one sample of the contact remainder; returns (outputs, fused flag).
 
     Parameters
@@ -546,6 +550,8 @@ def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, 
     nis_force, nis_power : wind filter's force NIS and averaged power NIS (wind mode)
     armed : bool, the detectors may fire: the estimate is valid and not coasting, and past the
         start-up time (wind mode) and the re-arm time after an invalid stretch
+    onset : bool, the onset confirmation (``onset_confirm``) holds: the ``nis`` detector fires as at
+        the gate (its statistic, this sample's force NIS, may be below the gate)
     """
     e = np.concatenate((f_c_W, m_c_B))
     if aero is None:
@@ -561,7 +567,7 @@ def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, 
     # remainder test: the estimator's noise plus the model's own error (diagonal form)
     d2 = float(np.sum(e * e / (dm.var0 + dm.rel2 * am * am)))
     c_flag = armed and d2 > dm.chi2_threshold
-    n_flag = armed and nis_force > dm.nis_gate
+    n_flag = armed and (nis_force > dm.nis_gate or onset)
     p_flag = armed and dm.power_test and nis_power > dm.power_gate
     fused = bool(c_flag or n_flag or p_flag)
     outs = (DetectorOutput("seed", s_stat, dm.seed_threshold, bool(armed and s_stat > dm.seed_threshold)),
@@ -846,6 +852,7 @@ class Observer:
         wind_state, nis_f, nis_p, wind_W, wind_pending = st.wind, 0.0, 0.0, None, st.wind_pending + dt
         reacquiring = t < st.reacquire_until
         c_hold, c_n, c_gated = st.c_hold_W, st.c_n, st.c_gated
+        onset_n = 0
         if we is not None:
             wind_gate = st.contact and not reacquiring  # the flag gates the wind filter's force
             if not wind_gate:
@@ -879,6 +886,11 @@ class Observer:
                 # the model's wrench, and the force-balance gain's correction it includes (adaptation)
                 aero, nis_f, nis_p, wind_pending = (wo.f_aero_W, wo.m_aero_B, wo.f_gain_W), wo.nis_force, \
                     wind_state.nis_power_avg, 0.0
+                # onset confirmation: the samples in a row above the lower level, from a sample with no
+                # contact flagged (a run that has confirmed goes on through the contact it raised)
+                if ((not wind_gate or st.onset_n >= we.params.onset_confirm) and use_force
+                        and not (t - t0 < self._det.arm_time or reacquiring) and nis_f > we.onset_gate):
+                    onset_n = st.onset_n + 1
                 if restore_pending and st.aero is not None:
                     # the wind was put back at the flag's rise: the contact estimate (and the known
                     # terms it was integrated against) follow the model's change, the external wrench
@@ -930,7 +942,8 @@ class Observer:
         _, m_rotor = rotor_wrench(om, self.vehicle)
         # the relative model error of the remainder test applies to the aerodynamic part only
         aero_only = None if we is None else (aero[0] - aero[2], aero[1])
-        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero_only, nis_f, nis_p, armed)
+        onset = we is not None and 0 < we.params.onset_confirm <= onset_n
+        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero_only, nis_f, nis_p, armed, onset)
         # outside the domain the detectors are off, but for the wind filter what they said last holds
         # (otherwise a contact that saturates the rotors would be learnt as wind)
         gate = contact if in_domain else st.contact
@@ -960,7 +973,7 @@ class Observer:
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
         self.state = ObserverState(wrench, wind_state, gate, t0, t, last, pending, wind_pending, aero,
                                    usable, rearm_until, history, reacquire_until, flagged_run,
-                                   restore_pending, c_hold, c_n, c_gated, repeat)
+                                   restore_pending, c_hold, c_n, c_gated, repeat, onset_n)
         self.held_measurement = held if held is not None else meas
         if not valid:
             self.invalid_samples += 1
@@ -1154,6 +1167,7 @@ class Observer:
                       release_torque_force_keep2=self._release_torque_fkeep2,
                       track_during_contact=float(wp.tracks_contact), q_track_factor=wp.q_track_factor,
                       contact_hold_tau=wp.contact_hold_tau, track_min_airspeed=wp.track_min_airspeed)
+            fp.update(onset_gate=we.onset_gate, onset_confirm=float(wp.onset_confirm))
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 

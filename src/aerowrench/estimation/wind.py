@@ -257,6 +257,24 @@ class WindEstimatorParams:
         went into the wind (contact force 0.83 N of 1.45 N), and in ``calm_push`` the wind drifted
         0.41 m/s (0.32 m/s held). 5 m/s: the turbulence that moves the wind during a contact grows
         with it (the latched runs of the 1 N contact sweep were at 10-12 m/s).
+    onset_confirm : int
+        Onset confirmation of a contact (method ``"fusion"``; 0, the default: off; 3 measured best,
+        docs/wind.md). A step of contact force whose first sample's force NIS stays below the gate
+        is otherwise taken as wind, and the wind estimate, moving towards it, hides the contact.
+        With this rule a force sample whose NIS exceeds the lower level ``onset_level`` is held out
+        of the filter's update as at the gate (the wind predicted only, nothing learnt from it), and
+        where ``onset_confirm`` samples in a row do so (against the wind so held) the ``nis``
+        detector fires as at the gate; a shorter run of such samples is simply not learnt. A run
+        starts only while no contact is flagged, past the start-up and re-acquisition; once it has
+        confirmed, it goes on through the contact it raised, the ``nis`` flag up while the samples
+        stay above the level (in :class:`~aerowrench.observer.Observer`; the compiled observer runs
+        the same rule).
+    onset_level : float
+        The lower level as a per-sample tail probability of the force NIS (chi-squared, 3 dof;
+        0.01: 11.34, against the gate's 28.6 at 1/h and 100 Hz). Under the model, ``n`` samples in a
+        row above it have probability about ``onset_level ** n`` per sample (the innovations of a
+        consistent filter are white; a held sample's successor shares the held wind's error, which
+        makes it larger: docs/wind.md).
     """
 
     method: str = "fusion"
@@ -297,6 +315,8 @@ class WindEstimatorParams:
     contact_hold_tau: float = 1.0
     q_track_factor: float = 0.1
     track_min_airspeed: float = 5.0
+    onset_confirm: int = 0
+    onset_level: float = 0.01
 
     def __post_init__(self):
         if self.method not in WIND_METHODS:
@@ -337,6 +357,13 @@ class WindEstimatorParams:
         if self.track_during_contact is True and self.method not in ("force", "fusion"):
             raise ParameterError("wind.track_during_contact", f"needs the method 'force' or 'fusion' (the "
                                  f"force measurement in the filter), got {self.method!r}")
+        if isinstance(self.onset_confirm, bool) or not isinstance(self.onset_confirm, int) \
+                or self.onset_confirm < 0:
+            raise ParameterError("wind.onset_confirm", f"must be an integer >= 0 (0: off), got "
+                                 f"{self.onset_confirm!r}")
+        if not (0.0 < self.onset_level < 1.0):
+            raise ParameterError("wind.onset_level", f"must be in (0, 1) (a per-sample probability), got "
+                                 f"{self.onset_level!r}")
         if self.release_fraction >= 1.0:
             raise ParameterError("wind.release_fraction", f"must be < 1, got {self.release_fraction!r}")
 
@@ -437,6 +464,10 @@ class WindEstimator:
         sig_om_T = 2 * vehicle.k_f * vehicle.hover_omega * s["omega"] * math.sqrt(vehicle.n_rotors)
         self.sig_f = np.array([m * s["acc"], m * s["acc"], math.hypot(m * s["acc"], sig_om_T)]) + 0.005
         self.gate = _chi2_isf(self.params.false_alarm_rate * dt, 3)
+        # onset confirmation: the lower level (inf: off; only with the force gated, method fusion)
+        pa = self.params
+        self.onset_gate = (min(self.gate, _chi2_isf(pa.onset_level, 3))
+                           if pa.onset_confirm > 0 and pa.method == "fusion" else math.inf)
         # power consistency: an exponential average (τ) of the power NIS; ~2τ/dt samples' worth
         N = 2.0 * self.params.power_window / dt
         self.power_gate = _chi2_isf(self.params.false_alarm_rate * dt, N * vehicle.n_rotors) / N
@@ -523,6 +554,8 @@ class WindEstimator:
         q = p.q_wind * (p.q_contact_factor if contact and (hold or not known) else
                         p.q_track_factor if known else 1.0)
         gate = self.gate if (p.method == "fusion" and not converging) else np.inf
+        if not (known or converging):  # onset confirmation: a sample above the lower level is held out
+            gate = min(gate, self.onset_gate)
         wind_ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, fk, use_f, sig_p,
                       self.sig_f, p.model_rel_force, gate,
                       mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,

@@ -275,6 +275,10 @@ class WindEstimationSpec(_M):
     track_min_airspeed: float | None = Field(None, ge=0, description="m/s: the estimated airspeed from "
                                              "which the wind is tracked during a contact (held below "
                                              "it); default 5")
+    onset_confirm: int = Field(0, ge=0, description="onset confirmation: force samples in a row above "
+                               "the lower level that raise the nis detector (0: off)")
+    onset_level: float = Field(0.01, gt=0, lt=1, description="the lower level, as a per-sample "
+                               "chi-squared (3 dof) tail probability")
 
 
 class ForceSpec(_M):
@@ -588,7 +592,8 @@ class Scenario(_M):
             kw["wind"] = dict(model=we.model or self.vehicle.preset, method=we.method, q_wind=we.q_wind,
                               model_rel_force=we.model_rel_force, power_test=we.power_test,
                               adapt=we.adapt, adapt_drag=we.adapt_drag,
-                              track_during_contact=we.track_during_contact)
+                              track_during_contact=we.track_during_contact,
+                              onset_confirm=we.onset_confirm, onset_level=we.onset_level)
             if we.track_min_airspeed is not None:
                 kw["wind"]["track_min_airspeed"] = we.track_min_airspeed
         if localise:
