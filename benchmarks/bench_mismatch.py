@@ -81,12 +81,14 @@ WINDOW_S = 0.1
 
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
-    i, part, n, mm, adapt, track, drag_all, onset = args  # track: None (the scenario's), True or False
+    i, part, n, mm, adapt, track, drag_all, onset, inflow_sigma = args  # track: None, True or False
     sc = load_scenario(find_scenario(part))
     update = {"mismatch": MismatchSpec(**mm)}
     we = {}
     if part == MANOEUVRE:  # adapting (gains and drag scale) with --adapt, nothing without
         we.update(adapt=adapt, adapt_drag=adapt)
+        if adapt and inflow_sigma > 0:
+            we["adapt_drag_inflow_sigma"] = inflow_sigma
     elif adapt:  # the scenario's [wind_estimation] adapt = true
         we["adapt"] = True
         if drag_all:
@@ -186,16 +188,21 @@ def main(argv=None) -> None:
                       help="the wind held during a contact ([wind] track_during_contact = false)")
     ap.add_argument("--onset", nargs=2, metavar=("N", "LEVEL"), default=None,
                     help="onset confirmation ([wind] onset_confirm = N, onset_level = LEVEL; N = 0: off)")
+    ap.add_argument("--inflow-sigma", type=float, default=0.0,
+                    help="with --adapt: where the drag scale learns, the inflow term taken as uncertain by "
+                    "this 1-sigma of ln k_inflow ([wind] adapt_drag_inflow_sigma; default 0: known)")
     a = ap.parse_args(argv)
     onset = None if a.onset is None else (int(a.onset[0]), float(a.onset[1]))
+    if a.inflow_sigma < 0 or (a.inflow_sigma > 0 and not a.adapt):
+        ap.error("--inflow-sigma must be >= 0, and > 0 only with --adapt")
     if a.adapt_drag_all and not a.adapt:
         ap.error("--adapt-drag-all needs --adapt")
     cases = [c for c in CASES if a.cases is None or c[0] in a.cases]
     if not cases:
         ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
     counts = RUNS["quick" if a.quick else "full"]
-    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all, onset) for i, (_, mm) in enumerate(cases)
-            for part, n in zip(PARTS, counts, strict=True)]
+    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all, onset, a.inflow_sigma)
+            for i, (_, mm) in enumerate(cases) for part, n in zip(PARTS, counts, strict=True)]
     jobs.sort(key=lambda j: -j[2] * SECONDS[j[1]])  # longest first
     t0 = time.perf_counter()
     got: dict[int, dict] = {i: {} for i in range(len(cases))}
@@ -209,6 +216,7 @@ def main(argv=None) -> None:
           f"1 N contacts/steady after a manoeuvre = {'/'.join(map(str, counts))}; estimator: nominal model"
           f"{', adapted online (drag scale: ' if a.adapt else ''}"
           f"{('every part' if a.adapt_drag_all else 'after the manoeuvre') + ')' if a.adapt else ''}"
+          f"{f', inflow uncertain (1-sigma {a.inflow_sigma:g} in ln k_inflow)' if a.inflow_sigma else ''}"
           f"{', wind held during contact' if a.track is False else ', wind tracked during contact'}"
           f"{f', onset confirmation {onset[0]} above p = {onset[1]:g}' if onset and onset[0] else ''}, "
           f"fused contact flag; "
@@ -219,6 +227,7 @@ def main(argv=None) -> None:
         drag = "every part" if a.adapt_drag_all else (MANOEUVRE if a.adapt else "none")
         write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "adapt_drag": drag,
                             "track": a.track is not False, "onset": None if onset is None else list(onset),
+                            "inflow_sigma": a.inflow_sigma,
                             "runs_per_case": per_case, "wall_s": wall,
                             "cases": [{"case": n, "mismatch": mm, **f}
                                       for (n, f), (_, mm) in zip(rows, cases, strict=True)]})

@@ -814,11 +814,11 @@ def wind_ekf_work_size(n, nx):
 @nb.njit(cache=True)
 def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_f, rel_f, gate_f,
                   k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
-                  kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out, work=None):
+                  kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out, work=None, v_hold=0.0):
     """Predict + update of the wind EKF (:mod:`aerowrench.estimation.wind`) on the estimator's model.
 
     The state ``x`` is the wind ``w_W`` (3,) or, with online adaptation, ``(w_W, ln g_T, ln g_P,
-    ln s_D, z)`` (7,), ``Pc`` their covariance:
+    ln s_D, z)`` (7,) or ``(w_W, ln g_T, ln g_P, ln s_D, z, ln g_λ)`` (8,), ``Pc`` their covariance:
 
     - ``g_T``, a gain on the force balance: the measured force ``m a_B - f_rotors`` is modelled as
       ``g_T f_aero + (g_T - 1) f_rotors`` (``f_rotors``: the nominal thrust ``Σ k_f ϖ²`` from
@@ -838,6 +838,15 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
     ``v_learn`` (m/s), where the model's own structural error grows with the airspeed. The drag
     scale learns only at airspeeds of ``v_drag`` (m/s) or more (inf: never): at low airspeed drag
     and airspeed are a product with a vanishing gradient, and an EKF pulls such a scale to zero.
+    It is held (a Schmidt update on it alone) while the horizontal ground speed ``|v_W,xy|`` is
+    under ``v_hold`` (m/s): in steady wind the airspeed changes only where the ground velocity does,
+    so hovering the force fixes only the product of the scale and the airspeed (learnt there, the
+    scale drifts along that product). With the drag scale, ``x`` may have an eighth entry,
+    ``ln g_λ``, a gain on the model's inflow term ``k_λ`` (the thrust's change with the airspeed):
+    a consider parameter, never updated (it stays 0, the model's own ``k_λ``), whose variance (its
+    prior) enters the innovations through its sensitivity (central differences in ``ln k_λ``). Without it
+    an inflow error, a thrust change with the airspeed, is taken for an airspeed on a manoeuvre, and
+    the drag scale learnt to match it.
 
     The force measurement is ``fm`` (3,) (N, body: ``m a_B - f_rotors``) less a contact force taken
     as known, ``fk`` (3,) (N, body; zeros: none): the update and its gate see ``fm - fk``.
@@ -906,6 +915,13 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
         gT = math.exp(x[3])
         gP = math.exp(x[4])
         sD = math.exp(x[5])
+    # the eighth entry (optional, with the drag scale): ln g_λ, a gain on the model's inflow term k_λ,
+    # a consider parameter: never updated (held at 0), its uncertainty enters the innovations
+    infl = p > 4
+    # the drag scale is held while the vehicle hovers (horizontal ground speed below v_hold): in
+    # steady wind the airspeed then does not change, and the force fixes only the product of the
+    # scale and the airspeed
+    hold_d = p > 3 and v_drag < math.inf and v_W[0] * v_W[0] + v_W[1] * v_W[1] < v_hold * v_hold
     Tn = 0.0
     for i in range(n):
         Tn += kf_veh * w[i] * w[i]
@@ -959,6 +975,18 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
         if vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2] >= v_drag * v_drag:
             for i in range(3):
                 H[i, 5] = gT * (f0[i] - fp[i])
+        if infl:
+            # d/d ln g_λ by central differences in ln k_λ (the inflow solved again at k_λ e^±hl; L is
+            # not needed after this: the updated state's model solves its own)
+            hl = 0.01
+            _est_inflow_lockstep(w, VV, 1, k_f, c, k_inflow * math.exp(hl), nit, L)
+            _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, fp, mp, Pp)
+            _est_inflow_lockstep(w, VV, 1, k_f, c, k_inflow * math.exp(-hl), nit, L)
+            _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, fmn, mp, Pn)
+            for i in range(3):
+                H[i, 7] = gT * (fp[i] - fmn[i]) / (2 * hl)
+            for i in range(n):
+                H[3 + i, 7] = (Pp[i] - Pn[i]) / (2 * hl)
     y, Rn = Wk[o_y], Wk[o_rn]
     for i in range(3):
         y[i] = fm[i] - fk[i] - gT * f0[i]
@@ -1045,10 +1073,13 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
                 _lu_solve(A, nr, piv, b)
             for a in range(nr):
                 KT[a, j] = b[a]
-        schmidt = p > 0 and not learn
+        schmidt = p > 0 and (not learn or hold_d or infl)
         if schmidt:
-            # the gains held: a Schmidt update (valid for any gain matrix, Joseph form)
+            # the gains held (or, hovering, the drag scale; and the inflow gain, a consider parameter):
+            # a Schmidt update (valid for any gain matrix, Joseph form)
             for j in range(3, nx):
+                if learn and not ((hold_d and j == 5) or j == 7):
+                    continue
                 for a in range(nr):
                     KT[a, j] = 0.0
         for j in range(nx):
@@ -1162,7 +1193,9 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "restore_wind_onset", "restore_wind_lookback",
                "release_torque_keep2", "release_torque_force_keep2", "track_during_contact",
                "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro",
-               "track_min_airspeed", "onset_gate", "onset_confirm")
+               "track_min_airspeed", "onset_gate", "onset_confirm", "adapt_drag_ground_speed")
+#: the slot of the wind filter's drag-hold ground speed in the parameter vector
+_FP_DRAG_GROUND_SPEED = OBS_FPARAMS.index("adapt_drag_ground_speed")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
@@ -1516,7 +1549,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, fk, use_f, sig_p, sig_f,
                               fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
                               fp[44], fp[45], nit, fp[29], qg, gbound, learn, fp[57], fp[58], fp[59],
-                              fp[60], wout, wwork)
+                              fp[60], wout, wwork, fp[_FP_DRAG_GROUND_SPEED])
                 if use_p:
                     S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
                 S[52] = 1.0 if (known and wout[2] < 0.5) else 0.0

@@ -1168,6 +1168,7 @@ class Observer:
                       track_during_contact=float(wp.tracks_contact), q_track_factor=wp.q_track_factor,
                       contact_hold_tau=wp.contact_hold_tau, track_min_airspeed=wp.track_min_airspeed)
             fp.update(onset_gate=we.onset_gate, onset_confirm=float(wp.onset_confirm))
+            fp.update(adapt_drag_ground_speed=wp.adapt_drag_ground_speed)
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 

@@ -211,24 +211,25 @@ def _speed_rmse(a, out, t0=15.0):
 def test_drag_scale_is_learnt_when_the_vehicle_manoeuvres_not_in_hover(tmp_path):
     """Rotor drag ×0.7 in 6 m/s of steady wind. Circling (2 m radius at 1 rad/s: the airspeed changes
     by ±2 m/s around the circle) the drag scale is observable, and learnt; in hover it is not (the
-    force fixes the product of the scale and the drag at the airspeed), and learning it makes the
-    wind worse, which is why ``adapt_drag`` is off by default.
+    force fixes the product of the scale and the drag at the airspeed): the filter holds the scale
+    while the ground speed is under ``adapt_drag_ground_speed`` (0.5 m/s), so hovering it does not
+    learn it (before that hold it went the wrong way: 2.94 m/s, ``s_D`` 1.56).
 
-    Measured, wind speed RMSE over 15-30 s: circling, 1.20 m/s not adapted, 1.21 m/s with the gains,
-    0.116 m/s with the drag scale too (``s_D`` 0.775: the lumped model's scale, not the plant's
-    ×0.7); hover, 1.26 m/s not adapted, 2.94 m/s learning the drag scale (``s_D`` 1.56, the wrong
-    way). Tolerances: 0.16 m/s and ``s_D`` 0.775 ± 0.05 circling; hover learning worse by > 1 m/s.
+    Measured, wind speed RMSE over 15-30 s: circling, 1.18 m/s not adapted, 0.084 m/s with the drag
+    scale (``s_D`` 0.755: the lumped model's scale, not the plant's ×0.7); hover, 1.26 m/s not
+    adapted, 1.33 m/s with the gains, 1.56 m/s with the drag scale too (held at 1 exactly).
+    Tolerances: 0.12 m/s and ``s_D`` 0.755 ± 0.05 circling; hover ``s_D`` 1, 1.56 ± 0.15 m/s.
     """
     circ = _flight(tmp_path, "rotor_drag_scale = 0.7", "circle", DRAG.replace("TRAJECTORY", CIRCLE))
     obs, out = _replay(circ, True, adapt_drag=True)
-    assert _speed_rmse(circ, out) <= 0.16
-    assert _gains(obs)[2] == pytest.approx(0.775, abs=0.05)
+    assert _speed_rmse(circ, out) <= 0.12
+    assert _gains(obs)[2] == pytest.approx(0.755, abs=0.05)
     _, plain = _replay(circ, False)
     assert _speed_rmse(circ, plain) > 1.0
     hov = _flight(tmp_path, "rotor_drag_scale = 0.7", "hover", DRAG.replace("TRAJECTORY", HOVER))
-    _, learnt = _replay(hov, True, adapt_drag=True)
-    _, plain = _replay(hov, False)
-    assert _speed_rmse(hov, learnt) > _speed_rmse(hov, plain) + 1.0
+    held, learnt = _replay(hov, True, adapt_drag=True)
+    assert _gains(held)[2] == 1.0
+    assert _speed_rmse(hov, learnt) == pytest.approx(1.56, abs=0.15)
 
 
 def _power_sensitivity(a, t0=3.0, h=0.05):

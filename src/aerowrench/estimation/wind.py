@@ -213,7 +213,8 @@ class WindEstimatorParams:
         and the airspeed trade off, the powers' dependence on the in-plane airspeed being too weak
         and itself scaled by ``g_P``; measured, a learning scale drifted to ×1.7 at 4.8 m/s and took
         1.9 m/s off the wind). Where the flight manoeuvres (ground-speed changes in steady wind)
-        the scale is observable.
+        the scale is observable; it is held while the ground speed is under
+        ``adapt_drag_ground_speed``.
     adapt_drag_airspeed : float
         Airspeed (m/s) from which the drag scale learns (below it the drag force is too small to
         tell a scale from an airspeed error).
@@ -275,6 +276,20 @@ class WindEstimatorParams:
         row above it have probability about ``onset_level ** n`` per sample (the innovations of a
         consistent filter are white; a held sample's successor shares the held wind's error, which
         makes it larger: docs/wind.md).
+    adapt_drag_ground_speed : float
+        With ``adapt_drag``: the drag scale is held (its uncertainty still in the innovations) while
+        the horizontal ground speed is under this (m/s, >= 0; 0: never held). In steady wind the
+        airspeed changes only where the ground velocity does: hovering, the force fixes only the
+        product of the scale and the airspeed, and a learning scale drifts along it. 0.5: about
+        twice what station keeping moves the vehicle in steady wind (at most 0.23 m/s in the
+        benchmark's flights); 1 and 1.5 m/s were measured alike (docs/wind.md).
+    adapt_drag_inflow_sigma : float
+        With ``adapt_drag``: the model's inflow term ``k_inflow`` (the thrust's change with the
+        airspeed) taken as uncertain, 1-sigma of ``ln k_inflow`` (>= 0; 0, default: taken as known).
+        An eighth entry of the filter's state, a consider parameter (never updated; its uncertainty
+        enters the innovations), so that on a manoeuvre a thrust change with the airspeed is not taken
+        for an airspeed and the drag scale learnt to match it. It costs the other cases: measured in
+        docs/wind.md ("Steady wind after a manoeuvre").
     """
 
     method: str = "fusion"
@@ -317,6 +332,8 @@ class WindEstimatorParams:
     track_min_airspeed: float = 5.0
     onset_confirm: int = 0
     onset_level: float = 0.01
+    adapt_drag_ground_speed: float = 0.5
+    adapt_drag_inflow_sigma: float = 0.0
 
     def __post_init__(self):
         if self.method not in WIND_METHODS:
@@ -364,6 +381,10 @@ class WindEstimatorParams:
         if not (0.0 < self.onset_level < 1.0):
             raise ParameterError("wind.onset_level", f"must be in (0, 1) (a per-sample probability), got "
                                  f"{self.onset_level!r}")
+        for f in ("adapt_drag_ground_speed", "adapt_drag_inflow_sigma"):
+            v = getattr(self, f)
+            if not (math.isfinite(v) and v >= 0):
+                raise ParameterError(f"wind.{f}", f"must be finite and >= 0 (0: off), got {v!r}")
         if self.release_fraction >= 1.0:
             raise ParameterError("wind.release_fraction", f"must be < 1, got {self.release_fraction!r}")
 
@@ -488,8 +509,10 @@ class WindEstimator:
         p = self.params
         if not self.adapting:
             return WindState(np.zeros(3), np.eye(3) * p.sigma_p0**2, float(self.vehicle.n_rotors), False)
-        P0 = np.diag([p.sigma_p0**2] * 3 + [p.adapt_sigma0**2] * 2 + [p.adapt_sigma0_drag**2] + [1e-6])
-        return WindState(np.zeros(7), P0, float(self.vehicle.n_rotors), False)
+        d = [p.sigma_p0**2] * 3 + [p.adapt_sigma0**2] * 2 + [p.adapt_sigma0_drag**2] + [1e-6]
+        if p.adapt_drag and p.adapt_drag_inflow_sigma > 0:  # the inflow gain, a consider parameter
+            d.append(p.adapt_drag_inflow_sigma**2)
+        return WindState(np.zeros(len(d)), np.diag(d), float(self.vehicle.n_rotors), False)
 
     def step(self, state: WindState, meas: Measurement, dt: float, contact: bool,
              use_force: bool = True, use_power: bool = True,
@@ -561,7 +584,8 @@ class WindEstimator:
                       mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
                       mo.eta, mo.p_idle, INFLOW_NEWTON, self.vehicle.k_f, self._qg, self._gbound, adapt,
                       p.adapt_vertical_window, p.adapt_vertical_sigma,
-                      p.adapt_drag_airspeed if p.adapt_drag else math.inf, p.adapt_max_airspeed, out)
+                      p.adapt_drag_airspeed if p.adapt_drag else math.inf, p.adapt_max_airspeed, out, None,
+                      p.adapt_drag_ground_speed)
         nis_p = state.nis_power_avg
         if use_p:
             nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)

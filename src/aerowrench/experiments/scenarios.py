@@ -279,6 +279,8 @@ class WindEstimationSpec(_M):
                                "the lower level that raise the nis detector (0: off)")
     onset_level: float = Field(0.01, gt=0, lt=1, description="the lower level, as a per-sample "
                                "chi-squared (3 dof) tail probability")
+    adapt_drag_inflow_sigma: float = Field(0.0, ge=0, description="with adapt_drag: the inflow term's "
+                                           "uncertainty (1-sigma of ln k_inflow; 0: taken as known)")
 
 
 class ForceSpec(_M):
@@ -593,7 +595,8 @@ class Scenario(_M):
                               model_rel_force=we.model_rel_force, power_test=we.power_test,
                               adapt=we.adapt, adapt_drag=we.adapt_drag,
                               track_during_contact=we.track_during_contact,
-                              onset_confirm=we.onset_confirm, onset_level=we.onset_level)
+                              onset_confirm=we.onset_confirm, onset_level=we.onset_level,
+                              adapt_drag_inflow_sigma=we.adapt_drag_inflow_sigma)
             if we.track_min_airspeed is not None:
                 kw["wind"]["track_min_airspeed"] = we.track_min_airspeed
         if localise:
