@@ -50,18 +50,19 @@ def test_a_contact_taken_for_wind_is_confirmed_within_a_tenth_of_a_second():
     np.testing.assert_allclose(nis, [17.19, 15.67, 17.11], atol=0.1)
     assert log["det_nis_flag"].to_numpy(bool)[k + 2] and not log["det_nis_flag"].to_numpy(bool)[k:k + 2].any()
     assert _first_flag(log, 22.0) == pytest.approx(0.02, abs=1e-6)
-    off = _run(1029).log
+    off = _run(1029, onset_confirm=0).log
     assert _first_flag(off, 22.0) == pytest.approx(1.77, abs=0.02)
 
 
 def test_off_is_the_gate_alone_and_the_lower_level_holds_the_wind():
     """One filter step: a force innovation between the lower level and the gate is used without the
     rule, held out with it (the wind then moves by the powers alone); ``onset_confirm = 0`` gives the
-    step of the default bit for bit whatever ``onset_level``."""
+    step of the gate alone bit for bit whatever ``onset_level``."""
     veh = PRESETS["seed"]
     model = _load_aero_model("seed")
-    base = WindEstimator(model, veh, REALISTIC, WindEstimatorParams(), 0.01)
-    off = WindEstimator(model, veh, REALISTIC, WindEstimatorParams(onset_level=0.3), 0.01)
+    base = WindEstimator(model, veh, REALISTIC, WindEstimatorParams(onset_confirm=0), 0.01)
+    off = WindEstimator(model, veh, REALISTIC, WindEstimatorParams(onset_confirm=0, onset_level=0.3), 0.01)
+    assert WindEstimatorParams().onset_confirm == 3  # the default: on
     on = WindEstimator(model, veh, REALISTIC, WindEstimatorParams(onset_confirm=2, onset_level=1e-3), 0.01)
     assert math.isinf(off.onset_gate) and on.onset_gate == pytest.approx(16.27, abs=0.01)
     assert base.gate == pytest.approx(28.55, abs=0.01)  # 1 per hour at 100 Hz

@@ -66,7 +66,8 @@ def test_the_wind_learnt_before_the_flag_rose_is_undone():
     m = _run("mismatch_contact_1n", 1042)
     assert len(m["contact_release_times_s"]) == 3 and max(m["contact_release_times_s"]) <= 0.65
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0
-    assert _run("mismatch_contact_1n", 1042, restore_wind_onset=False)["contact_latched"]
+    # without it (and without the onset confirmation, which holds those samples out as well) it latches
+    assert _run("mismatch_contact_1n", 1042, restore_wind_onset=False, onset_confirm=0)["contact_latched"]
 
 
 def test_a_flag_that_drops_by_itself_reacquires_the_wind():

@@ -63,9 +63,10 @@ def _run(seed: int, compiled: bool = True, **wind) -> dict:
 def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     """Run seed 1005 (11-13 m/s, adapting): during the first 1 N contact (8-10 s) the turbulence moves
     the wind by about 2.5 m/s; held, the wind was 4.6 m/s off at the contact's end, the contact
-    estimate turned into a 0.9 N phantom and the flag stayed up 2.77 s after it (latched). Tracked,
-    the three contacts release in 0.32, 0.25, 0.46 s, nothing latches, the contact force RMSE goes
-    from 0.84 to 0.49 N and the wind RMSE from 1.72 to 0.93 m/s (measured)."""
+    estimate turned into a 0.9 N phantom and the flag stayed up 2.66 s after it (latched). Tracked,
+    the three contacts release in 0.24, 0.25, 0.46 s (the first 0.32 s without the onset
+    confirmation), nothing latches, the contact force RMSE goes from 0.81 to 0.44 N and the wind
+    RMSE from 1.55 to 0.82 m/s (measured)."""
     res = _run(1005, compiled=False, track_during_contact=True)
     # the compiled chain runs the same rule: the same log to 1e-9
     fast = _run(1005, compiled=True, track_during_contact=True)
@@ -74,14 +75,14 @@ def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     np.testing.assert_allclose(fast.log[cols].to_numpy(float), res.log[cols].to_numpy(float),
                                rtol=0, atol=1e-9)
     m = res.metrics
-    assert m["contact_release_times_s"] == pytest.approx([0.32, 0.25, 0.46], abs=0.05)
+    assert m["contact_release_times_s"] == pytest.approx([0.24, 0.25, 0.46], abs=0.05)
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0
-    assert m["contact_force_rmse_N"] == pytest.approx(0.49, abs=0.05)
-    assert m["wind_rmse_m_s"] == pytest.approx(0.93, abs=0.1)
+    assert m["contact_force_rmse_N"] == pytest.approx(0.44, abs=0.05)
+    assert m["wind_rmse_m_s"] == pytest.approx(0.82, abs=0.1)
     off = _run(1005, compiled=False, track_during_contact=False).metrics  # the wind held
-    assert off["contact_latched"] and off["contact_release_times_s"][0] == pytest.approx(2.77, abs=0.05)
-    assert off["contact_force_rmse_N"] == pytest.approx(0.84, abs=0.05)
-    assert off["wind_rmse_m_s"] == pytest.approx(1.72, abs=0.1)
+    assert off["contact_latched"] and off["contact_release_times_s"][0] == pytest.approx(2.66, abs=0.05)
+    assert off["contact_force_rmse_N"] == pytest.approx(0.81, abs=0.05)
+    assert off["wind_rmse_m_s"] == pytest.approx(1.55, abs=0.1)
 
 
 @pytest.mark.parametrize(("field", "value"), [("contact_hold_tau", 0.0), ("contact_hold_tau", -1.0),

@@ -259,7 +259,7 @@ class WindEstimatorParams:
         0.41 m/s (0.32 m/s held). 5 m/s: the turbulence that moves the wind during a contact grows
         with it (the latched runs of the 1 N contact sweep were at 10-12 m/s).
     onset_confirm : int
-        Onset confirmation of a contact (method ``"fusion"``; 0, the default: off; 3 measured best,
+        Onset confirmation of a contact (method ``"fusion"``; 0: off; 3, the default, measured best:
         docs/wind.md). A step of contact force whose first sample's force NIS stays below the gate
         is otherwise taken as wind, and the wind estimate, moving towards it, hides the contact.
         With this rule a force sample whose NIS exceeds the lower level ``onset_level`` is held out
@@ -330,7 +330,7 @@ class WindEstimatorParams:
     contact_hold_tau: float = 1.0
     q_track_factor: float = 0.1
     track_min_airspeed: float = 5.0
-    onset_confirm: int = 0
+    onset_confirm: int = 3
     onset_level: float = 0.01
     adapt_drag_ground_speed: float = 0.5
     adapt_drag_inflow_sigma: float = 0.0

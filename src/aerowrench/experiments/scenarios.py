@@ -275,10 +275,11 @@ class WindEstimationSpec(_M):
     track_min_airspeed: float | None = Field(None, ge=0, description="m/s: the estimated airspeed from "
                                              "which the wind is tracked during a contact (held below "
                                              "it); default 5")
-    onset_confirm: int = Field(0, ge=0, description="onset confirmation: force samples in a row above "
-                               "the lower level that raise the nis detector (0: off)")
-    onset_level: float = Field(0.01, gt=0, lt=1, description="the lower level, as a per-sample "
-                               "chi-squared (3 dof) tail probability")
+    onset_confirm: int | None = Field(None, ge=0, description="onset confirmation: force samples in a row "
+                                      "above the lower level that raise the nis detector (0: off); "
+                                      "default 3")
+    onset_level: float | None = Field(None, gt=0, lt=1, description="the lower level, as a per-sample "
+                                      "chi-squared (3 dof) tail probability; default 0.01")
     adapt_drag_inflow_sigma: float = Field(0.0, ge=0, description="with adapt_drag: the inflow term's "
                                            "uncertainty (1-sigma of ln k_inflow; 0: taken as known)")
 
@@ -595,10 +596,10 @@ class Scenario(_M):
                               model_rel_force=we.model_rel_force, power_test=we.power_test,
                               adapt=we.adapt, adapt_drag=we.adapt_drag,
                               track_during_contact=we.track_during_contact,
-                              onset_confirm=we.onset_confirm, onset_level=we.onset_level,
                               adapt_drag_inflow_sigma=we.adapt_drag_inflow_sigma)
-            if we.track_min_airspeed is not None:
-                kw["wind"]["track_min_airspeed"] = we.track_min_airspeed
+            for f in ("track_min_airspeed", "onset_confirm", "onset_level"):  # None: the filter's default
+                if getattr(we, f) is not None:
+                    kw["wind"][f] = getattr(we, f)
         if localise:
             guards = bool(self.world and self.world.guards)
             kw["localisation"] = dict(hull="vehicle+guards" if guards else "vehicle")
