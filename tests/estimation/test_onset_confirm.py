@@ -2,30 +2,22 @@
 than the gate is held out of the wind filter, and a run of them raises the ``nis`` detector, so a
 step of contact force is not taken as wind before it can show."""
 
-import dataclasses
 import math
 
 import numpy as np
 import pytest
+from wind_runs import run_with_wind
 
 from aerowrench.errors import ParameterError
 from aerowrench.estimation.wind import WindEstimator, WindEstimatorParams
-from aerowrench.experiments.runner import scenario_run
-from aerowrench.experiments.scenarios import find_scenario, load_scenario
 from aerowrench.observer import _load_aero_model
 from aerowrench.sensors import REALISTIC, Measurement
-from aerowrench.sim import simulate
 from aerowrench.vehicle import PRESETS
 
 
 def _run(seed: int, compiled: bool = True, **wind):
     """``mismatch_contact_1n`` run ``seed``, the observer adapting, its ``[wind]`` fields ``wind`` changed."""
-    _, run = scenario_run(load_scenario(find_scenario("mismatch_contact_1n")), seed=seed)
-    cfg = run["config"]
-    wind_cfg = cfg.observer.wind.model_copy(update={"adapt": True, **wind})
-    obs = cfg.observer.model_copy(update={"wind": wind_cfg})
-    run["config"] = dataclasses.replace(cfg, observer=obs)
-    return simulate(**run, compiled=compiled)
+    return run_with_wind("mismatch_contact_1n", seed, compiled, **{"adapt": True, **wind})
 
 
 def _first_flag(log, t_on: float) -> float:

@@ -10,10 +10,7 @@ it (tracked, the wind the release rule re-acquires has mostly been followed alre
 import math
 
 import pytest
-
-from aerowrench.experiments.runner import scenario_run
-from aerowrench.experiments.scenarios import find_scenario, load_scenario
-from aerowrench.sim import simulate
+from wind_runs import run_with_wind
 
 
 def test_flag_drops_when_a_gust_hides_the_force_drop():
@@ -34,14 +31,8 @@ def test_flag_drops_when_a_gust_hides_the_force_drop():
 def _run(name: str, seed: int, **wind) -> dict:
     """A scenario run's metrics, the ``[wind]`` fields ``wind`` changed (the wind held during
     contact unless ``track_during_contact`` is given)."""
-    import dataclasses
-
     wind.setdefault("track_during_contact", False)
-    _, run = scenario_run(load_scenario(find_scenario(name)), seed=seed)
-    cfg = run["config"]
-    obs = cfg.observer.model_copy(update={"wind": cfg.observer.wind.model_copy(update=wind)})
-    run["config"] = dataclasses.replace(cfg, observer=obs)
-    return simulate(**run, compiled=True).metrics
+    return run_with_wind(name, seed, **wind).metrics
 
 
 def test_a_force_drop_does_not_release_while_the_contact_torque_stays():

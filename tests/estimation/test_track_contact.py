@@ -7,15 +7,13 @@ import math
 
 import numpy as np
 import pytest
+from wind_runs import run_with_wind
 
 from aerowrench.errors import ParameterError
 from aerowrench.estimation.wind import WindEstimator, WindEstimatorParams
-from aerowrench.experiments.runner import scenario_run
-from aerowrench.experiments.scenarios import find_scenario, load_scenario
 from aerowrench.observer import _load_aero_model
 from aerowrench.rotations import quat_to_rotmat
 from aerowrench.sensors import REALISTIC, Measurement
-from aerowrench.sim import simulate
 from aerowrench.vehicle import PRESETS
 
 
@@ -52,12 +50,7 @@ def test_a_known_contact_force_is_taken_out_of_the_force_measurement():
 
 def _run(seed: int, compiled: bool = True, **wind) -> dict:
     """``mismatch_contact_1n`` run ``seed``, the observer adapting, its ``[wind]`` fields ``wind`` changed."""
-    _, run = scenario_run(load_scenario(find_scenario("mismatch_contact_1n")), seed=seed)
-    cfg = run["config"]
-    wind_cfg = cfg.observer.wind.model_copy(update={"adapt": True, **wind})
-    obs = cfg.observer.model_copy(update={"wind": wind_cfg})
-    run["config"] = dataclasses.replace(cfg, observer=obs)
-    return simulate(**run, compiled=compiled)
+    return run_with_wind("mismatch_contact_1n", seed, compiled, **{"adapt": True, **wind})
 
 
 def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
@@ -112,14 +105,9 @@ def test_light_air_holds_the_wind_during_a_contact():
     push in calm air) gives the held rule's log exactly, and its wind moves 0.32 m/s during the push;
     tracked from zero airspeed the filter takes up model error at the pushed attitude and moves the
     wind 0.41 m/s (measured). Invalid settings name the field."""
-    def run(**wind):
-        _, r = scenario_run(load_scenario(find_scenario("calm_push")))
-        cfg = r["config"]
-        obs = cfg.observer.model_copy(update={"wind": cfg.observer.wind.model_copy(update=wind)})
-        r["config"] = dataclasses.replace(cfg, observer=obs)
-        return simulate(**r)
-
-    default, held, low = run(), run(track_during_contact=False), run(track_min_airspeed=0.0)
+    default = run_with_wind("calm_push")
+    held = run_with_wind("calm_push", track_during_contact=False)
+    low = run_with_wind("calm_push", track_min_airspeed=0.0)
     cols = [c for c in default.log.columns if c.startswith(("est_", "det_"))]
     np.testing.assert_array_equal(default.log[cols].to_numpy(float), held.log[cols].to_numpy(float))
     assert default.metrics["wind_shift_during_contact_m_s"] == pytest.approx(0.32, abs=0.03)
