@@ -203,7 +203,7 @@ def test_stuck_imu_is_dropped_only_where_the_sensor_is_noisy():
     for it (the vehicle within 0.25 m; 0.16 m measured, 5 m off when the stuck rates were flown); the
     same rule leaves a noise-free sensor alone (in a still hover a perfect accelerometer repeats its
     reading: 235 of 600 samples were dropped when the rule followed the detectors' noise figures) and
-    is off with ``max_stuck = None``."""
+    is off with ``max_stuck = 0`` (or None)."""
     from aerowrench.sensors import PERFECT
 
     push = PointForce((0.0, -2.0, 0.0), (0.0, 0.25, 0.0), Box(2.0, 5.0), kind="contact")
@@ -218,6 +218,7 @@ def test_stuck_imu_is_dropped_only_where_the_sensor_is_noisy():
     p = r.log[["true_p_W_x", "true_p_W_y", "true_p_W_z"]].to_numpy()
     assert r.metrics["dropped_samples"]["gyro"] == STUCK_IMU_DROPS
     assert np.linalg.norm(p - [0.0, 0.0, -1.0], axis=1).max() < 0.25
+    assert run(REALISTIC, max_stuck=0.0).metrics["dropped_samples"]["gyro"] == 0
     assert run(REALISTIC, max_stuck=None).metrics["dropped_samples"]["gyro"] == 0
     calm = SimConfig(duration=6.0, observer=ObserverConfig(k_f=K), controller_gains=GAINS, sensors=PERFECT)
     assert sum(simulate(SEED, Hover((0.0, 0.0, -1.0)), [], calm).metrics["dropped_samples"].values()) == 0

@@ -167,9 +167,9 @@ class ValiditySection(_M):
     quat_norm_tol: float = Field(0.1, gt=0, lt=1, description="largest | |q| - 1 |")
     max_gap: float = Field(0.1, gt=0, le=10, description="s without an accepted sample of a channel the "
                            "observer uses before the estimate is invalid")
-    max_stuck: float | None = Field(0.05, gt=0, le=10, description="s: an accelerometer or gyro reading "
+    max_stuck: float | None = Field(0.05, ge=0, le=10, description="s: an accelerometer or gyro reading "
                                     "repeated exactly (every axis) for longer is a stuck sensor, dropped "
-                                    "until it changes; None: off")
+                                    "until it changes; 0 (or None): off")
     rearm_time: float | None = Field(None, ge=0, le=60, description="s after the estimate is valid "
                                      "again before a detector may fire; None: 2/K (the estimator's "
                                      "recovery)")
@@ -693,7 +693,7 @@ class Observer:
         # a noise-free (ideal) sensor may repeat its reading: no stuck test on it. The figures of the
         # sensors that measure (``sensors``, where given) decide, not the detectors' calibration noise
         ms, meas_sens = config.validity.max_stuck, sensors if sensors is not None else sens
-        self._max_stuck = {ch: (math.inf if ms is None or (meas_sens is not None and density <= 0) else ms)
+        self._max_stuck = {ch: (math.inf if not ms or (meas_sens is not None and density <= 0) else ms)
                            for ch, density in (("acc", meas_sens.accel_noise_density if meas_sens else 1.0),
                                                ("gyro", meas_sens.gyro_noise_density if meas_sens else 1.0))}
         self._stuck_checked = any(v < math.inf for v in self._max_stuck.values())
