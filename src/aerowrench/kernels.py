@@ -1300,8 +1300,9 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     positions, ``nit`` its inflow iterations.
 
     State (updated in place): ``S`` (:data:`OBS_STATE`), the wind filter's state ``WX`` (3,) (the
-    wind) or (7,) (with online adaptation: the wind, the model's log-gains and the vertical wind's mean,
-    :func:`wind_ekf_step`) and its covariance ``WP``, last accepted sample per channel ``last_has``
+    wind), (7,) (with online adaptation: the wind, the model's log-gains and the vertical wind's mean,
+    :func:`wind_ekf_step`) or (8,) (and the inflow term's consider state, ``adapt_drag_inflow_sigma``)
+    and its covariance ``WP``, last accepted sample per channel ``last_has``
     (7,), ``last_t`` (7,), ``last_val`` (7, max(4, n)), the release rule's ring of the last ``M``
     samples' ``(f_ext_W, f_contact_W, previous flag, m_ext_B, m_contact_B, saturated, wind_W)``
     ``HIST`` (M, 17) (wind mode), ``counts`` (12,)
