@@ -325,6 +325,24 @@ def test_no_accelerometer_log_without_acc_wrong_frame_refused(tmp_path):
 # logs without an accelerometer; CLI identify -> estimate from CSV
 
 
+def test_identify_drops_rows_with_nan_cells_and_says_so(tmp_path):
+    """A CSV whose accelerometer has 20 empty cells: identify leaves those rows out of its fits (the
+    default ``drop``) and says how many, the thrust coefficient the same as the clean log's to
+    0.1 %; ``raise`` refuses the log, naming the column."""
+    log, _ = pwm_flight(dt=0.02, battery=False)
+    df = log.to_frame()
+    p_clean, p_nan = tmp_path / "clean.csv", tmp_path / "nan.csv"
+    df.to_csv(p_clean, index=False)
+    df.loc[100:119, "meas_acc_B_x"] = np.nan
+    df.to_csv(p_nan, index=False)
+    clean = identify_log(p_clean, tmp_path / "a.toml", vehicle="large", figures=False)
+    out = identify_log(p_nan, tmp_path / "b.toml", vehicle="large", figures=False)
+    assert any(w.startswith(f"dropped 20 of {len(df)} rows") and "meas_acc_B_x" in w for w in out.warnings)
+    assert out.result.vehicle.k_f == pytest.approx(clean.result.vehicle.k_f, rel=1e-3)
+    with pytest.raises(LogError, match="meas_acc_B_x: 20 row"):
+        identify_log(p_nan, tmp_path / "c.toml", vehicle="large", figures=False, nan_policy="raise")
+
+
 def test_motor_command_log_without_accelerometer_runs_momentum(tmp_path, pwm_result):
     """50 Hz state estimate + motor commands only: identify (from the velocity), then estimate."""
     log, truth = pwm_flight(dt=0.02, acc=False, battery=False)

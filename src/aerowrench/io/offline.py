@@ -456,10 +456,13 @@ class IdentifyOutput:
     result: object
     path: Path
     figure: Path | None = None
+    #: what the log's reader said (rows dropped, series converted, …)
+    log_warnings: list = field(default_factory=list)
 
     @property
     def warnings(self) -> list[str]:
-        return list(getattr(self.result, "warnings", ()))
+        """The reader's warnings, then the identification's."""
+        return [*self.log_warnings, *getattr(self.result, "warnings", ())]
 
     def summary_lines(self) -> list[str]:
         s = self.result.summary() if hasattr(self.result, "summary") else str(self.result)
@@ -507,4 +510,4 @@ def identify_log(path, out: Path, mass: float | None = None, *, vehicle=None, fr
     out = Path(out)
     p = write_vehicle_file(res.vehicle, out, identification=res)
     fig = fit_figure(res, out.with_name(out.name + ".fit.png")) if figures else None
-    return IdentifyOutput(res, Path(p), fig)
+    return IdentifyOutput(res, Path(p), fig, list(log.meta.get("warnings", [])))
