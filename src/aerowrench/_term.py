@@ -155,6 +155,19 @@ def wrote_line(out_dir: str | os.PathLike[str] | None, files: Mapping[str, objec
                                    break_long_words=False, break_on_hyphens=False))
 
 
+def add_observer_counts(total: dict, counts: Mapping | None) -> dict:
+    """Add one run's validity counts (:meth:`aerowrench.observer.Observer.stats`, or a run's
+    ``metrics.json`` with those keys) into ``total``, in place: ``dropped_samples`` per channel, and
+    the coasted, invalid, saturated and out-of-model samples; returns ``total``."""
+    counts = counts or {}
+    d = total.setdefault("dropped_samples", {})
+    for ch, n in (counts.get("dropped_samples") or {}).items():
+        d[ch] = d.get(ch, 0) + int(n)
+    for key in ("coasted_samples", "invalid_samples", "saturated_samples", "model_invalid_samples"):
+        total[key] = total.get(key, 0) + int(counts.get(key, 0))
+    return total
+
+
 def observer_health_lines(metrics: Mapping, n_samples: int, indent: str = "  ") -> list[str]:
     """What the observer's validity layer did in a run or log, for the summary: dropped samples per
     channel, invalid, saturated and out-of-model samples (nothing when all were clean).

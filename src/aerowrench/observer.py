@@ -851,6 +851,8 @@ class Observer:
         aero, wrench, restore_pending = st.aero, st.wrench, st.restore_pending
         wind_state, nis_f, nis_p, wind_W, wind_pending = st.wind, 0.0, 0.0, None, st.wind_pending + dt
         reacquiring = t < st.reacquire_until
+        # start-up and re-acquisition: every force sample is used, none gated out
+        converging = t - t0 < self._det.arm_time or reacquiring
         c_hold, c_n, c_gated = st.c_hold_W, st.c_n, st.c_gated
         onset_n = 0
         if we is not None:
@@ -861,15 +863,16 @@ class Observer:
                 use_force = ok.get("acc", False) and in_domain
                 # tracking during contact (from track_min_airspeed on): past the flag's first window
                 # the contact is a known force
-                v_r = np.asarray(held.v_W, dtype=float) - st.wind.x[:3]
-                track = (we.params.tracks_contact and wind_gate and use_force
-                         and float(v_r @ v_r) >= self._track_v2)
+                track = we.params.tracks_contact and wind_gate and use_force
+                if track:
+                    v_r = np.asarray(held.v_W, dtype=float) - st.wind.x[:3]
+                    track = float(v_r @ v_r) >= self._track_v2
                 known = c_hold if track and c_n >= self._release_n else None
                 wind_state, wo = we.step(st.wind, held, wind_pending, wind_gate, hold=c_gated,
                                          use_force=use_force,
                                          # a rotor beyond the model's speeds: its power says nothing either
                                          use_power=ok.get("power", True) and rotors_in_model,
-                                         converging=t - t0 < self._det.arm_time or reacquiring,
+                                         converging=converging,
                                          adapt=(t - t0 >= self._det.arm_time and not saturated
                                                 and t >= st.reacquire_until + self._det.arm_time
                                                 and known is None),
@@ -889,7 +892,7 @@ class Observer:
                 # onset confirmation: the samples in a row above the lower level, from a sample with no
                 # contact flagged (a run that has confirmed goes on through the contact it raised)
                 if ((not wind_gate or st.onset_n >= we.params.onset_confirm) and use_force
-                        and not (t - t0 < self._det.arm_time or reacquiring) and nis_f > we.onset_gate):
+                        and not converging and nis_f > we.onset_gate):
                     onset_n = st.onset_n + 1
                 if restore_pending and st.aero is not None:
                     # the wind was put back at the flag's rise: the contact estimate (and the known

@@ -365,9 +365,6 @@ class WindEstimatorParams:
         if not (0.0 < self.release_torque_force_keep <= 1.0):
             raise ParameterError("wind.release_torque_force_keep", f"must be in (0, 1], got "
                                  f"{self.release_torque_force_keep!r}")
-        if not (math.isfinite(self.track_min_airspeed) and self.track_min_airspeed >= 0):
-            raise ParameterError("wind.track_min_airspeed", f"must be finite and >= 0, got "
-                                 f"{self.track_min_airspeed!r}")
         if not (self.contact_hold_tau > 0):  # inf: fixed after its first window
             raise ParameterError("wind.contact_hold_tau", f"must be > 0 (inf: fixed), got "
                                  f"{self.contact_hold_tau!r}")
@@ -381,10 +378,10 @@ class WindEstimatorParams:
         if not (0.0 < self.onset_level < 1.0):
             raise ParameterError("wind.onset_level", f"must be in (0, 1) (a per-sample probability), got "
                                  f"{self.onset_level!r}")
-        for f in ("adapt_drag_ground_speed", "adapt_drag_inflow_sigma"):
+        for f in ("track_min_airspeed", "adapt_drag_ground_speed", "adapt_drag_inflow_sigma"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v >= 0):
-                raise ParameterError(f"wind.{f}", f"must be finite and >= 0 (0: off), got {v!r}")
+                raise ParameterError(f"wind.{f}", f"must be finite and >= 0, got {v!r}")
         if self.release_fraction >= 1.0:
             raise ParameterError("wind.release_fraction", f"must be < 1, got {self.release_fraction!r}")
 

@@ -447,13 +447,11 @@ def observer_health(runs: list[dict]) -> dict:
     """What the observer's validity layer did over the runs (sums): ``dropped_samples`` per channel,
     ``coasted_samples``, ``invalid_samples``, ``saturated_samples``, ``model_invalid_samples``, and the
     observer's ``samples``."""
+    from .._term import add_observer_counts
+
     out: dict = {"dropped_samples": {}, "samples": 0}
     for r in runs:
-        m = r["metrics"]
-        for ch, n in (m.get("dropped_samples") or {}).items():
-            out["dropped_samples"][ch] = out["dropped_samples"].get(ch, 0) + int(n)
-        for key in ("coasted_samples", "invalid_samples", "saturated_samples", "model_invalid_samples"):
-            out[key] = out.get(key, 0) + int(m.get(key, 0))
+        add_observer_counts(out, r["metrics"])
         out["samples"] += int(r.get("samples", 0))
     return out
 

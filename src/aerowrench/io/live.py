@@ -149,13 +149,9 @@ class LiveSummary:
 
     def add_validity(self, stats: dict | None) -> None:
         """Add one observer run's :meth:`~aerowrench.observer.Observer.stats` to :attr:`validity`."""
-        for k, v in (stats or {}).items():
-            if isinstance(v, dict):
-                d = self.validity.setdefault(k, {})
-                for ch, n in v.items():
-                    d[ch] = d.get(ch, 0) + int(n)
-            else:
-                self.validity[k] = self.validity.get(k, 0) + int(v)
+        from .._term import add_observer_counts
+
+        add_observer_counts(self.validity, stats)
 
     @property
     def dropped(self) -> int:
