@@ -1015,11 +1015,12 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
     out[13] = nis_f
     if fk[0] != 0.0 or fk[1] != 0.0 or fk[2] != 0.0:
         # the force-side contact test: neither the wind with the known contact nor the wind alone
-        # (the measured force's own NIS, the known contact put back) explains the force
+        # (the measured force's own NIS, the known contact put back: out[0]) explains the force
         y0, y1, y2 = y[0], y[1], y[2]
         for i in range(3):
             y[i] += fk[i]
-        out[13] = min(nis_f, _spd_quad(Sa, 0, 3, y, A, piv, b))
+        out[0] = _spd_quad(Sa, 0, 3, y, A, piv, b)
+        out[13] = min(nis_f, out[0])
         y[0], y[1], y[2] = y0, y1, y2
     # power NIS (before update); without power measurements (a log that has none) their
     # innovation covariance can be singular
@@ -1508,8 +1509,13 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             contact = S[21] > 0.5 and not reacquiring  # the flag gates the wind filter's force
             if not contact:
                 _obs_forget_known(S)
+            # start-up and re-acquisition: every force sample is used, none gated out
+            converging = t - t0 < fp[24] or reacquiring
             if held and ok[2] and ok[4] and ok[5]:
-                use_force = ok[0] and in_domain  # outside the domain the force says nothing of the air
+                # outside the domain the force says nothing of the air; converging, the estimated
+                # airspeed says nothing yet (beyond the range it would keep the force out for good)
+                use_force = ok[0] and (in_domain or (converging and rotors_in_model
+                                                     and not (saturated and fp[52] > 0.5)))
                 # a rotor beyond the model's speeds: its power says nothing either
                 use_power = (ok[6] if has_pw else True) and rotors_in_model
                 # the wind tracked during contact: past the flag's first window the contact is a
@@ -1522,8 +1528,6 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                         va2 += d * d
                     track = va2 >= fp[73] * fp[73]
                 known = track and S[51] >= n_rel
-                # start-up and re-acquisition: every force sample is used, none gated out
-                converging = t - t0 < fp[24] or reacquiring
                 gate = math.inf if converging else fp[36]
                 if not (known or converging):  # onset confirmation: above the lower level, held out
                     gate = min(gate, fp[OBS_ONSET_GATE])
@@ -1578,8 +1582,9 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 nis_p = S[19]
                 # onset confirmation: the samples in a row above the lower level, from a sample with no
                 # contact flagged (a run that has confirmed goes on through the contact it raised)
+                # (against the wind alone, wout[0]: a confirmed contact, once known, is still one)
                 if ((not contact or S[_S_ONSET_N] >= fp[OBS_ONSET_GATE + 1]) and use_force and not converging
-                        and nis_f > fp[OBS_ONSET_GATE]):
+                        and wout[0] > fp[OBS_ONSET_GATE]):
                     onset_n = S[_S_ONSET_N] + 1.0
                 S[25] = 0.0
             elif S[26] < 0.5:

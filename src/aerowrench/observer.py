@@ -175,7 +175,7 @@ class ValiditySection(_M):
                                      "recovery)")
     saturation_margin: float = Field(0.02, ge=0, lt=0.5, description="fraction of omega_max: a rotor "
                                      "this close to a speed limit is saturated")
-    airspeed_margin: float = Field(0.25, ge=0, le=10, description="fraction: estimated airspeeds up to "
+    airspeed_margin: float = Field(0.4, ge=0, le=10, description="fraction: estimated airspeeds up to "
                                    "(1 + this) × the aerodynamic model's fitted range are in its domain")
     saturation_disarms: bool | None = Field(None, description="saturated samples switch the detectors off; "
                                             "None: where the rotor speeds come from motor commands (PX4 "
@@ -860,7 +860,10 @@ class Observer:
             if not wind_gate:
                 c_hold, c_n, c_gated = None, 0, False
             if held is not None and all(ok.get(ch, False) for ch in WIND_CHANNELS):
-                use_force = ok.get("acc", False) and in_domain
+                # converging, the estimated airspeed says nothing yet: beyond the model's range it
+                # would keep the force out, and the filter, on the powers alone, out of range for good
+                use_force = ok.get("acc", False) and (in_domain or (
+                    converging and rotors_in_model and not (saturated and self._saturation_disarms)))
                 # tracking during contact (from track_min_airspeed on): past the flag's first window
                 # the contact is a known force
                 track = we.params.tracks_contact and wind_gate and use_force
@@ -891,8 +894,9 @@ class Observer:
                     wind_state.nis_power_avg, 0.0
                 # onset confirmation: the samples in a row above the lower level, from a sample with no
                 # contact flagged (a run that has confirmed goes on through the contact it raised)
+                # (against the wind alone: a confirmed contact, once known, is still one)
                 if ((not wind_gate or st.onset_n >= we.params.onset_confirm) and use_force
-                        and not converging and nis_f > we.onset_gate):
+                        and not converging and wo.nis_force_alone > we.onset_gate):
                     onset_n = st.onset_n + 1
                 if restore_pending and st.aero is not None:
                     # the wind was put back at the flag's rise: the contact estimate (and the known

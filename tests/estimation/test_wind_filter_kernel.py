@@ -73,8 +73,9 @@ def numpy_ekf_step(x, P, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
     Rn = np.concatenate([sig_f**2 + (rel_f * np.abs(f0)) ** 2 + 1e-6, sig_p**2])
     S = H @ P @ H.T + np.diag(Rn)
     nis_f = y[:3] @ np.linalg.solve(S[:3, :3], y[:3])
-    # the contact test's: the smaller of that and the NIS with the known contact left in
-    nis_c = min(nis_f, (y[:3] + fk) @ np.linalg.solve(S[:3, :3], y[:3] + fk)) if np.any(fk) else nis_f
+    # against the wind alone (the known contact left in), and the contact test's: the smaller of the two
+    nis_a = (y[:3] + fk) @ np.linalg.solve(S[:3, :3], y[:3] + fk) if np.any(fk) else nis_f
+    nis_c = min(nis_f, nis_a)
     nis_p = y[3:] @ np.linalg.solve(S[3:, 3:], y[3:]) if use_p else 0.0
     force_in = use_f and nis_f < gate
     learn = p > 0 and adapt and force_in and vr @ vr <= v_learn**2
@@ -104,7 +105,7 @@ def numpy_ekf_step(x, P, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
         dxy, cda, et = mo.d_xy * sD, mo.cd_area * sD, mo.eta / gP
     f, m, _ = _model(w, R.T @ (v_W - x[:3]), dxy, cda, et)
     corr = R @ ((gT - 1.0) * (f - np.array([0.0, 0.0, Tn])))
-    out = np.concatenate([[nis_f, nis, float(force_in)], R @ f + corr, m, [nis_p], corr, [nis_c]])
+    out = np.concatenate([[nis_a, nis, float(force_in)], R @ f + corr, m, [nis_p], corr, [nis_c]])
     return x, P, out
 
 

@@ -5,15 +5,22 @@ from __future__ import annotations
 import dataclasses
 
 from aerowrench.experiments.runner import scenario_run
-from aerowrench.experiments.scenarios import find_scenario, load_scenario
+from aerowrench.experiments.scenarios import MismatchSpec, find_scenario, load_scenario
 from aerowrench.sim import simulate
 
 
-def run_with_wind(name: str, seed: int | None = None, compiled: bool = True, **wind):
+def run_with_wind(name: str, seed: int | None = None, compiled: bool = True, *,
+                  mismatch: dict | None = None, validity: dict | None = None, **wind):
     """The run of shipped scenario ``name`` (its own seed, or ``seed``) with the observer's ``[wind]``
-    fields ``wind`` changed: the :class:`~aerowrench.sim.SimResult`."""
-    _, run = scenario_run(load_scenario(find_scenario(name)), **({} if seed is None else {"seed": seed}))
+    fields ``wind`` changed (and its ``[validity]`` fields ``validity``; the plant perturbed by the
+    ``[mismatch]`` fields ``mismatch``): the :class:`~aerowrench.sim.SimResult`."""
+    sc = load_scenario(find_scenario(name))
+    if mismatch:
+        sc = sc.model_copy(update={"mismatch": MismatchSpec(**mismatch)})
+    _, run = scenario_run(sc, **({} if seed is None else {"seed": seed}))
     cfg = run["config"]
-    obs = cfg.observer.model_copy(update={"wind": cfg.observer.wind.model_copy(update=wind)})
-    run["config"] = dataclasses.replace(cfg, observer=obs)
+    update = {"wind": cfg.observer.wind.model_copy(update=wind)}
+    if validity:
+        update["validity"] = cfg.observer.validity.model_copy(update=validity)
+    run["config"] = dataclasses.replace(cfg, observer=cfg.observer.model_copy(update=update))
     return simulate(**run, compiled=compiled)

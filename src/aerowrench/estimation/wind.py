@@ -268,8 +268,11 @@ class WindEstimatorParams:
         detector fires as at the gate; a shorter run of such samples is simply not learnt. A run
         starts only while no contact is flagged, past the start-up and re-acquisition; once it has
         confirmed, it goes on through the contact it raised, the ``nis`` flag up while the samples
-        stay above the level (in :class:`~aerowrench.observer.Observer`; the compiled observer runs
-        the same rule).
+        stay above the level. Their NIS is then taken against the wind alone: with the wind tracked
+        during the contact, the contact taken as known is left in the measurement, since the wind
+        and the known contact explaining the force is no sign that the contact has ended. The
+        rule runs in :class:`~aerowrench.observer.Observer`, and the compiled observer runs the
+        same.
     onset_level : float
         The lower level as a per-sample tail probability of the force NIS (chi-squared, 3 dof;
         0.01: 11.34, against the gate's 28.6 at 1/h and 100 Hz). Under the model, ``n`` samples in a
@@ -430,6 +433,8 @@ class WindOutput(NamedTuple):
     f_meas_W : (3,) N, world -- the instantaneous external force measured, ``R (m a_B - f_rotors)``
         (any known contact force not taken out); only where the wind is tracked during contact
         (:attr:`WindEstimatorParams.tracks_contact`; else None)
+    nis_force_alone : float, the force NIS against the wind alone, any known contact left in the
+        measurement (``nis_force`` where none is known): the onset confirmation's statistic
     """
 
     wind_W: np.ndarray
@@ -439,6 +444,7 @@ class WindOutput(NamedTuple):
     force_used: bool
     f_gain_W: np.ndarray | None = None
     f_meas_W: np.ndarray | None = None
+    nis_force_alone: float = 0.0
 
 
 class WindEstimator:
@@ -588,7 +594,7 @@ class WindEstimator:
             nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)
         return (WindState(x, P, nis_p, True),
                 WindOutput(x[:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[13]), bool(out[2]),
-                           out[10:13].copy(), f_meas_W))
+                           out[10:13].copy(), f_meas_W, float(out[0])))
 
     # ------------------------------------------------------------ stateful wrapper
     def reset(self) -> None:
