@@ -34,8 +34,11 @@ Usage::
 The wind is tracked during a contact by default (``[wind] track_during_contact``); ``--hold`` runs
 the rule before it (the wind held while a contact is flagged), ``--track`` states the default.
 
-Prints a table; ``--json`` also writes every figure (with the per-case sweep summaries' user
-figures and run counts).
+Prints a table, then the 1 N contact sweep's runs behind its tails (contacts flagged later than
+0.1 s, releases over 1 s, latched runs) by seed and contact: one is flown again by ``aerowrench run``
+of a copy of ``mismatch_contact_1n`` with the case's ``[mismatch]`` (and, with ``--adapt``,
+``[wind_estimation] adapt = true``), ``--seed S``. ``--json`` also writes every figure (with the
+per-case sweep summaries' user figures and run counts, and those runs).
 """
 
 from __future__ import annotations
@@ -141,7 +144,45 @@ def case_figures(parts: dict) -> dict:
         "contact_sweep_latched_runs": cd["latched_runs"],
         "contact_sweep_runs": len(cont_runs),
         "contact_sweep_wind_speed_rmse_m_s": cont["wind_speed_rmse_m_s"]["pooled"],
+        # the runs behind the tails, by seed: contacts flagged late, releases over 1 s, latched runs
+        "contact_sweep_outliers": outliers(cont_runs),
     }
+
+
+def outliers(runs: list[dict], late_s: float = WINDOW_S, slow_s: float = 1.0) -> dict:
+    """The contact sweep's runs behind its tails: ``late`` (seed, contact index, latency s) for
+    contacts flagged later than ``late_s``, ``slow`` (seed, contact index, release s; inf: never)
+    for releases longer than ``slow_s``, ``latched`` (seeds)."""
+    late, slow, latched = [], [], []
+    for r in runs:
+        seed = int(r["seed"])
+        for k, x in enumerate(r["latencies"][DETECTOR]):
+            if x > late_s:
+                late.append([seed, k, x])
+        user = r["user"][DETECTOR]
+        for k, x in enumerate(user["release_s"]):
+            if x > slow_s:
+                slow.append([seed, k, x])
+        if user["latched"]:
+            latched.append(seed)
+    return {"late": late, "slow": slow, "latched": latched}
+
+
+def format_outliers(rows: list[tuple[str, dict]]) -> str:
+    """One line per case with any: the seeds of its late contacts, slow releases and latched runs."""
+    lines = []
+    for name, f in rows:
+        o = f["contact_sweep_outliers"]
+        parts = []
+        if o["late"]:
+            parts.append("late " + ", ".join(f"{s}#{k} {x:.2f} s" for s, k, x in o["late"]))
+        if o["slow"]:
+            parts.append("release > 1 s " + ", ".join(f"{s}#{k} {fmt_num(x)} s" for s, k, x in o["slow"]))
+        if o["latched"]:
+            parts.append("latched " + ", ".join(map(str, o["latched"])))
+        if parts:
+            lines.append(f"  {name}: " + "; ".join(parts))
+    return "\n".join(["1 N contact sweep, runs behind the tails (seed#contact):"] + (lines or ["  none"]))
 
 
 def format_table(rows: list[tuple[str, dict]]) -> str:
@@ -222,6 +263,7 @@ def main(argv=None) -> None:
           f"fused contact flag; "
           f"{wall:.0f} s wall)")
     print(format_table(rows))
+    print(format_outliers(rows))
     if a.json:
         per_case = dict(zip(PARTS, counts, strict=True))
         drag = "every part" if a.adapt_drag_all else (MANOEUVRE if a.adapt else "none")

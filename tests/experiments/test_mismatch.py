@@ -190,3 +190,32 @@ def test_sweep_samples_the_mismatch_per_run(tmp_path):
     assert m[0] != m[1] and all(1.0 <= x <= 1.2 for x in m)
     sc = load_scenario(p)
     assert m == [sc.with_seed(1000 + i).draw_mismatch()["mass_scale"] for i in range(2)]
+
+
+def _bench_mismatch():
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_mismatch.py"
+    spec = importlib.util.spec_from_file_location("aerowrench_bench_mismatch", path)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_benchmark_lists_the_runs_behind_its_tails():
+    """The mismatch benchmark names, by seed and contact, the contacts flagged later than 0.1 s, the
+    releases over 1 s (inf: never) and the latched runs; a run with none is not listed."""
+    bm = _bench_mismatch()
+    runs = [{"seed": 1000, "latencies": {"contact": [0.0, 0.02, 0.0]},
+             "user": {"contact": {"release_s": [0.2, 0.3, 0.1], "latched": False}}},
+            {"seed": 1001, "latencies": {"contact": [0.0, 1.2, 0.1]},
+             "user": {"contact": {"release_s": [1.5, 0.2, math.inf], "latched": True}}}]
+    o = bm.outliers(runs)
+    assert o == {"late": [[1001, 1, 1.2]], "slow": [[1001, 0, 1.5], [1001, 2, math.inf]], "latched": [1001]}
+    text = bm.format_outliers([("a", {"contact_sweep_outliers": o}),
+                               ("b", {"contact_sweep_outliers": bm.outliers(runs[:1])})])
+    assert "a: late 1001#1 1.20 s; release > 1 s 1001#0 1.5 s, 1001#2 ∞ s; latched 1001" in text
+    assert "b:" not in text
