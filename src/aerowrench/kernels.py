@@ -851,13 +851,14 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
     The force measurement is ``fm`` (3,) (N, body: ``m a_B - f_rotors``) less a contact force taken
     as known, ``fk`` (3,) (N, body; zeros: none): the update and its gate see ``fm - fk``.
 
-    Returns in ``out`` (14,): the NIS of the force innovation (``fm - fk``: the gate's), the NIS of
+    Returns in ``out`` (14,): the NIS of the measured force's innovation against the wind alone
+    (``fm``, the known contact left in; the gate's, of ``fm - fk``, where ``fk`` is zero), the NIS of
     the update, whether the force was used, the model force (world: aerodynamic plus the
     force-balance gain's correction) and torque (body) at the updated state, the NIS of the power
     innovations, that correction ``(g_T - 1)(f_aero + f_rotors)`` (world, N), and the force-side
-    contact test's NIS: the smaller of the first and of the measured force's own (``fm``, the known
-    contact left in), so the force that either the wind with the known contact or the wind alone
-    explains is not flagged (equal to the first where ``fk`` is zero).
+    contact test's NIS: the smaller of the gate's (``fm - fk``) and the first, so the force that
+    either the wind with the known contact or the wind alone explains is not flagged (all three
+    equal where ``fk`` is zero).
 
     Cost (each sample runs this): the model's inflow at the airspeed and at the six of the
     central-difference Jacobian is solved in one lockstep pass (:func:`_est_inflow_lockstep`, the
