@@ -30,6 +30,7 @@ Usage::
     python benchmarks/bench_mismatch.py --adapt --hold     # the wind held during contact (not tracked)
     python benchmarks/bench_mismatch.py --adapt --adapt-drag-all   # the drag scale learnt in every part
     python benchmarks/bench_mismatch.py --adapt --onset 2 1e-3     # with the onset confirmation rule
+    python benchmarks/bench_mismatch.py --adapt --base-seed 2000   # other seeds than the defaults'
 
 The wind is tracked during a contact by default (``[wind] track_during_contact``); ``--hold`` runs
 the rule before it (the wind held while a contact is flagged), ``--track`` states the default.
@@ -84,7 +85,7 @@ WINDOW_S = 0.1
 
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
-    i, part, n, mm, adapt, track, drag_all, onset, inflow_sigma = args  # track: None, True or False
+    i, part, n, mm, adapt, track, drag_all, onset, inflow_sigma, base_seed = args  # track: None/True/False
     sc = load_scenario(find_scenario(part))
     update = {"mismatch": MismatchSpec(**mm)}
     we = {}
@@ -103,7 +104,7 @@ def _part(args):
     if we:
         update["wind_estimation"] = sc.wind_estimation.model_copy(update=we)
     sc = sc.model_copy(update=update)
-    res = run_sweep(sc, n, None, workers=1, window=WINDOW_S)
+    res = run_sweep(sc, n, None, workers=1, window=WINDOW_S, base_seed=base_seed)
     return i, part, res.summary, res.runs
 
 
@@ -232,6 +233,9 @@ def main(argv=None) -> None:
     ap.add_argument("--inflow-sigma", type=float, default=0.0,
                     help="with --adapt: where the drag scale learns, the inflow term taken as uncertain by "
                     "this 1-sigma of ln k_inflow ([wind] adapt_drag_inflow_sigma; default 0: known)")
+    ap.add_argument("--base-seed", type=int, default=1000,
+                    help="seed of each part's first run (default 1000; another value: runs the figures "
+                    "were not tuned on)")
     a = ap.parse_args(argv)
     onset = None if a.onset is None else (int(a.onset[0]), float(a.onset[1]))
     if a.inflow_sigma < 0 or (a.inflow_sigma > 0 and not a.adapt):
@@ -242,7 +246,9 @@ def main(argv=None) -> None:
     if not cases:
         ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
     counts = RUNS["quick" if a.quick else "full"]
-    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all, onset, a.inflow_sigma)
+    if a.base_seed < 0:
+        ap.error("--base-seed must be >= 0")
+    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all, onset, a.inflow_sigma, a.base_seed)
             for i, (_, mm) in enumerate(cases) for part, n in zip(PARTS, counts, strict=True)]
     jobs.sort(key=lambda j: -j[2] * SECONDS[j[1]])  # longest first
     t0 = time.perf_counter()
@@ -260,7 +266,7 @@ def main(argv=None) -> None:
           f"{f', inflow uncertain (1-sigma {a.inflow_sigma:g} in ln k_inflow)' if a.inflow_sigma else ''}"
           f"{', wind held during contact' if a.track is False else ', wind tracked during contact'}"
           f"{f', onset confirmation {onset[0]} above p = {onset[1]:g}' if onset and onset[0] else ''}, "
-          f"fused contact flag; "
+          f"fused contact flag; seeds from {a.base_seed}; "
           f"{wall:.0f} s wall)")
     print(format_table(rows))
     print(format_outliers(rows))
@@ -269,7 +275,7 @@ def main(argv=None) -> None:
         drag = "every part" if a.adapt_drag_all else (MANOEUVRE if a.adapt else "none")
         write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "adapt_drag": drag,
                             "track": a.track is not False, "onset": None if onset is None else list(onset),
-                            "inflow_sigma": a.inflow_sigma,
+                            "inflow_sigma": a.inflow_sigma, "base_seed": a.base_seed,
                             "runs_per_case": per_case, "wall_s": wall,
                             "cases": [{"case": n, "mismatch": mm, **f}
                                       for (n, f), (_, mm) in zip(rows, cases, strict=True)]})
