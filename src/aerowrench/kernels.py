@@ -1530,7 +1530,9 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     track = va2 >= fp[73] * fp[73]
                 known = track and S[51] >= n_rel
                 gate = math.inf if converging else fp[36]
-                if not (known or converging):  # onset confirmation: above the lower level, held out
+                # onset confirmation: above the lower level, held out; also while the contact is known
+                # (its end is a step of the measured force the tracked wind must not learn)
+                if not converging:
                     gate = min(gate, fp[OBS_ONSET_GATE])
                 wdt = S[25]
                 use_p = use_power and method != 1 and held_pw

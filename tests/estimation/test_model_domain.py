@@ -43,8 +43,8 @@ def test_a_strong_wind_from_the_start_is_acquired_although_the_first_estimate_is
     15-16 m/s with 5 m/s of phantom downdraft: at 3.5 s it collapsed to 3 m/s and a phantom contact
     latched to the run's end (wind speed RMSE 7.39 m/s, no contact ever released). While converging
     the force is now used whatever the estimated airspeed: in range from the 13th sample (0.12 s;
-    93 % of the start-up's samples), wind speed RMSE 1.10 m/s, the three contacts flagged and released in
-    0.45, 0.46, 0.11 s (measured)."""
+    93 % of the start-up's samples), wind speed RMSE 1.04 m/s, the three contacts flagged and released in
+    0.36, 0.47, 0.11 s (measured)."""
     r = _run(1032, 0.7)
     assert r.info.get("compiled")
     log = r.log
@@ -65,7 +65,7 @@ def test_a_confirmed_contact_stays_flagged_once_the_wind_tracks_it():
     taken out is small: counted on that, the confirmed run ended, the flag dropped 0.43 s in, the
     wind re-acquired and learnt the contact, and after it a phantom kept the flag up to the run's
     end. Counted against the wind alone (the known contact left in), the run goes on: 99 % of the
-    contact's samples flagged, released 0.19 s after it ends (measured)."""
+    contact's samples flagged, released 0.21 s after it ends (measured)."""
     c = _contacts(_run(1029, 0.7).log)
     lat, rel, share = c[2]
     assert lat <= 0.1 and share > 0.95 and rel < 0.3

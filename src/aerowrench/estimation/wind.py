@@ -580,7 +580,9 @@ class WindEstimator:
         q = p.q_wind * (p.q_contact_factor if contact and (hold or not known) else
                         p.q_track_factor if known else 1.0)
         gate = self.gate if (p.method == "fusion" and not converging) else np.inf
-        if not (known or converging):  # onset confirmation: a sample above the lower level is held out
+        # onset confirmation: a sample above the lower level is held out; also with a contact taken as
+        # known (its end is a step of the measured force that the tracked wind must not learn)
+        if not converging:
             gate = min(gate, self.onset_gate)
         wind_ekf_step(x, P, q, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm, fk, use_f, sig_p,
                       self.sig_f, p.model_rel_force, gate,
