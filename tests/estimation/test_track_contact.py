@@ -115,3 +115,26 @@ def test_light_air_holds_the_wind_during_a_contact():
     for bad in (-1.0, math.nan, math.inf):
         with pytest.raises(ParameterError, match="wind.track_min_airspeed"):
             WindEstimatorParams(track_min_airspeed=bad)
+
+
+def test_the_end_of_a_known_contact_is_not_learnt_as_wind():
+    """``mismatch_contact_1n`` seed 2024, the model's own plant, adapting. Its third contact (1 N at
+    22-24 s, 8-9 m/s of airspeed) carries a yaw torque that saturates the rotors, and the wind is
+    tracked with the contact known. As the contact ends the measured force steps by the known contact.
+    The model's 15 % relative error of the aerodynamic force lets that step through the gate (NIS 9-13
+    against 28.6). The tracked wind then took 1.6 m/s within 0.18 s, and a phantom latched to the
+    run's end: released after 4.64 s (measured), as now without the onset confirmation. With it, its
+    lower level (11.3) holds such samples out while the contact is known, and the flag drops 0.21 s
+    after the contact ends (measured)."""
+    def third_release(**wind):
+        r = run_with_wind("mismatch_contact_1n", 2024, adapt=True, **wind)
+        t, on = r.log.t.to_numpy(), r.log.true_contact.to_numpy(bool)
+        fl = r.log.det_contact_flag.to_numpy(bool)
+        end = np.flatnonzero(on[:-1] & ~on[1:])[2] + 1
+        down = np.flatnonzero(~fl[end:])
+        return (t[end + down[0]] - t[end] if len(down) else math.inf), r.metrics["contact_latched"]
+
+    rel, latched = third_release()
+    assert rel < 0.3 and not latched
+    rel, latched = third_release(onset_confirm=0)
+    assert rel > 4.0 and latched
