@@ -53,6 +53,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 import numpy as np
 
 from aerowrench.atomic import write_json
+from aerowrench.cli import SEED
 from aerowrench.experiments.runner import fmt_num
 from aerowrench.experiments.scenarios import MismatchSpec, find_scenario, load_scenario
 from aerowrench.experiments.sweep import run_sweep
@@ -233,7 +234,7 @@ def main(argv=None) -> None:
     ap.add_argument("--inflow-sigma", type=float, default=0.0,
                     help="with --adapt: where the drag scale learns, the inflow term taken as uncertain by "
                     "this 1-sigma of ln k_inflow ([wind] adapt_drag_inflow_sigma; default 0: known)")
-    ap.add_argument("--base-seed", type=int, default=1000,
+    ap.add_argument("--base-seed", type=SEED, default=1000,
                     help="seed of each part's first run (default 1000; another value: runs the figures "
                     "were not tuned on)")
     a = ap.parse_args(argv)
@@ -246,8 +247,6 @@ def main(argv=None) -> None:
     if not cases:
         ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
     counts = RUNS["quick" if a.quick else "full"]
-    if a.base_seed < 0:
-        ap.error("--base-seed must be >= 0")
     jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all, onset, a.inflow_sigma, a.base_seed)
             for i, (_, mm) in enumerate(cases) for part, n in zip(PARTS, counts, strict=True)]
     jobs.sort(key=lambda j: -j[2] * SECONDS[j[1]])  # longest first

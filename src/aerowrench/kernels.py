@@ -1499,7 +1499,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 d = h_vel[i] - WX[i]
                 vr2 += d * d
             model_valid = vr2 <= fp[28] * fp[28]
-        in_domain = model_valid and not (saturated and fp[52] > 0.5)
+        unsaturated = not (saturated and fp[52] > 0.5)  # (where saturation disarms)
+        in_domain = model_valid and unsaturated
         # 1. wind and the model's aerodynamic wrench
         nis_f = 0.0
         nis_p = 0.0
@@ -1515,8 +1516,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             if held and ok[2] and ok[4] and ok[5]:
                 # outside the domain the force says nothing of the air; converging, the estimated
                 # airspeed says nothing yet (beyond the range it would keep the force out for good)
-                use_force = ok[0] and (in_domain or (converging and rotors_in_model
-                                                     and not (saturated and fp[52] > 0.5)))
+                use_force = ok[0] and (in_domain or (converging and rotors_in_model and unsaturated))
                 # a rotor beyond the model's speeds: its power says nothing either
                 use_power = (ok[6] if has_pw else True) and rotors_in_model
                 # the wind tracked during contact: past the flag's first window the contact is a

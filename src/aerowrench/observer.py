@@ -845,7 +845,8 @@ class Observer:
         om = held.omega if held is not None else np.zeros(self.vehicle.n_rotors)
         saturated, rotors_in_model, model_valid = self._domain(
             om, held, None if st.wind is None else st.wind.x[:3])
-        in_domain = model_valid and not (saturated and self._saturation_disarms)
+        unsaturated = not (saturated and self._saturation_disarms)  # (where saturation disarms)
+        in_domain = model_valid and unsaturated
         # 1. wind and the model's aerodynamic wrench (the filter only predicts over dropped samples;
         #    outside the domain the force says nothing about the air)
         aero, wrench, restore_pending = st.aero, st.wrench, st.restore_pending
@@ -862,8 +863,8 @@ class Observer:
             if held is not None and all(ok.get(ch, False) for ch in WIND_CHANNELS):
                 # converging, the estimated airspeed says nothing yet: beyond the model's range it
                 # would keep the force out, and the filter, on the powers alone, out of range for good
-                use_force = ok.get("acc", False) and (in_domain or (
-                    converging and rotors_in_model and not (saturated and self._saturation_disarms)))
+                use_force = ok.get("acc", False) and (in_domain or (converging and rotors_in_model
+                                                                   and unsaturated))
                 # tracking during contact (from track_min_airspeed on): past the flag's first window
                 # the contact is a known force
                 track = we.params.tracks_contact and wind_gate and use_force
@@ -1173,9 +1174,9 @@ class Observer:
                       release_torque_keep2=self._release_torque_keep2,
                       release_torque_force_keep2=self._release_torque_fkeep2,
                       track_during_contact=float(wp.tracks_contact), q_track_factor=wp.q_track_factor,
-                      contact_hold_tau=wp.contact_hold_tau, track_min_airspeed=wp.track_min_airspeed)
-            fp.update(onset_gate=we.onset_gate, onset_confirm=float(wp.onset_confirm))
-            fp.update(adapt_drag_ground_speed=wp.adapt_drag_ground_speed)
+                      contact_hold_tau=wp.contact_hold_tau, track_min_airspeed=wp.track_min_airspeed,
+                      onset_gate=we.onset_gate, onset_confirm=float(wp.onset_confirm),
+                      adapt_drag_ground_speed=wp.adapt_drag_ground_speed)
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 
