@@ -661,6 +661,40 @@ def _est_model_solved(w, v, L, k, k_f, rho, rpos, d_xy, d_z, cd_area, eta, p_idl
         P[i] = p_idle + Pa / eta
 
 
+@nb.njit(cache=True, inline="always")
+def _est_rotation_torque(w, wb, v, rpos, L, c, d_xy, d_z, m):
+    """Adds to ``m`` (3,) the torque (N·m, body) of the hub velocities ``w_B × r_i`` (``wb`` (3,) rad/s):
+    the model lumps every rotor at the airspeed of the CoM ``v``, but a rotating vehicle's hubs move
+    through the air, which damps the rotation (rolling at 2 rad/s, 0.041 N·m on the seed vehicle).
+    To first order in the hub velocity: each rotor's thrust change through its inflow (solved at
+    ``v`` in ``L``, index 0, :func:`_est_inflow_lockstep`; ``c = 1/(2ρA)``), from the axial
+    velocity and from the in-plane airspeed's change, and its rotor drag (``d_xy``, ``d_z``). The
+    force they make sums to about zero (hubs around the CoM), so only the torque is added."""
+    n = w.shape[0]
+    for i in range(n):
+        rx, ry, rz = rpos[i, 0], rpos[i, 1], rpos[i, 2]
+        dx = wb[1] * rz - wb[2] * ry
+        dy = wb[2] * rx - wb[0] * rz
+        dz = wb[0] * ry - wb[1] * rx
+        wi = abs(w[i])
+        vi, a, Vc, V2, T = L[0, i], L[2, i], L[3, i], L[4, i], L[5, i]
+        dT = 0.0
+        if T > 0.0:
+            u = Vc + vi
+            S = max(math.sqrt(V2 + u * u), 1e-12)
+            dg = S + vi * u / S + a * c
+            dv_dVc = -(vi * u / S + a * c) / dg
+            dv_dV2 = -(0.5 * vi / S) / dg
+            # the axial speed changes by -dz (V_c = -v_z), V_xy² by 2 (v_x dx + v_y dy)
+            dT = a * (1.0 + dv_dVc) * dz - a * dv_dV2 * 2.0 * (v[0] * dx + v[1] * dy)
+        fx = -wi * d_xy * dx
+        fy = -wi * d_xy * dy
+        fz = -wi * d_z * dz - dT
+        m[0] += ry * fz - rz * fy
+        m[1] += rz * fx - rx * fz
+        m[2] += rx * fy - ry * fx
+
+
 @nb.njit(cache=True)
 def _lu_factor(A, nn, piv):
     """LU factorisation with partial pivoting of ``A[:nn, :nn]`` in place, row swaps in ``piv``."""
@@ -814,20 +848,29 @@ def wind_ekf_work_size(n, nx):
 @nb.njit(cache=True)
 def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_f, rel_f, gate_f,
                   k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
-                  kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out, work=None, v_hold=0.0):
+                  kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out, work=None, v_hold=0.0,
+                  qd_factor=1.0, drag_adapt=True, wb=None):
     """Predict + update of the wind EKF (:mod:`aerowrench.estimation.wind`) on the estimator's model.
 
     The state ``x`` is the wind ``w_W`` (3,) or, with online adaptation, ``(w_W, ln g_T, ln g_P,
-    ln s_D, z)`` (7,) or ``(w_W, ln g_T, ln g_P, ln s_D, z, ln g_λ)`` (8,), ``Pc`` their covariance:
+    ln s_R, z)`` (7,) or, with the drag learnt too, ``(w_W, ln g_T, ln g_P, ln s_R, z, ln s_B,
+    ln g_λ)`` (9,), ``Pc`` their covariance:
 
     - ``g_T``, a gain on the force balance: the measured force ``m a_B - f_rotors`` is modelled as
       ``g_T f_aero + (g_T - 1) f_rotors`` (``f_rotors``: the nominal thrust ``Σ k_f ϖ²`` from
       ``kf_veh`` along ``-z_B``). A mass error is exactly this with ``g_T = m_model / m_true``; a
       thrust-coefficient error nearly (its aerodynamic force is not scaled);
     - ``g_P``, a gain on the electrical power above idle (motor and ESC efficiency);
-    - ``s_D``, a scale on the in-plane rotor drag and the body drag.
+    - ``s_R``, a scale on the in-plane rotor drag ``d_xy`` (with 7 entries, on the body drag too:
+      one drag scale; it then learns nothing, the drag learning being off);
+    - ``s_B``, a scale on the body drag ``C_D A``, and ``g_λ``, a gain on the inflow term ``k_λ``
+      (the thrust's change with the airspeed): the drag and the inflow are told apart on a
+      manoeuvre in steady wind (the rotor drag is linear in the airspeed, the body drag quadratic,
+      so the force's oscillation around a circle is elongated along the wind by the body drag
+      alone; the inflow term moves the vertical force), not in hover.
 
-    The log-gains are random walks of intensity ``qg`` (3,) (1/s), clipped to ``±bound`` (3,);
+    The log-gains are random walks of intensity ``qg`` (3,) (1/s: ``g_T``, ``g_P``; the last for the
+    drag scales and the inflow gain), clipped to ``±bound`` (3,, likewise);
     they are updated only where ``adapt`` and the force entered the update, held otherwise (their
     uncertainty still enters the innovations: a Schmidt update, Joseph form). In hover a steady
     vertical wind and the two gains are not told apart (two measurements, the vertical force and
@@ -836,29 +879,25 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
     (1-sigma ``sig_vz`` m/s over ``t_vz``) lets the model's gains, not the vertical wind, take up
     what persists; vertical gusts, zero-mean, pass. Nothing is learnt at airspeeds above
     ``v_learn`` (m/s), where the model's own structural error grows with the airspeed. The drag
-    scale learns only at airspeeds of ``v_drag`` (m/s) or more (inf: never): at low airspeed drag
-    and airspeed are a product with a vanishing gradient, and an EKF pulls such a scale to zero.
-    It is held (a Schmidt update on it alone) while the horizontal ground speed ``|v_W,xy|`` is
-    under ``v_hold`` (m/s): in steady wind the airspeed changes only where the ground velocity does,
-    so hovering the force fixes only the product of the scale and the airspeed (learnt there, the
-    scale drifts along that product). With the drag scale, ``x`` may have an eighth entry,
-    ``ln g_λ``, a gain on the model's inflow term ``k_λ`` (the thrust's change with the airspeed):
-    a consider parameter, never updated (it stays 0, the model's own ``k_λ``), whose variance (its
-    prior) enters the innovations through its sensitivity (central differences in ``ln k_λ``). Without it
-    an inflow error, a thrust change with the airspeed, is taken for an airspeed on a manoeuvre, and
-    the drag scale learnt to match it.
+    scales and the inflow gain learn only at airspeeds of ``v_drag`` (m/s) or more (inf: never): at
+    low airspeed drag and airspeed are a product with a vanishing gradient, and an EKF pulls such a
+    scale to zero. They are held (a Schmidt update on them alone) while the horizontal ground speed
+    ``|v_W,xy|`` is under ``v_hold`` (m/s): in steady wind the airspeed changes only where the ground
+    velocity does, so hovering the force fixes only the product of a scale and the airspeed (learnt
+    there, the scale drifts along that product).
 
     The force measurement is ``fm`` (3,) (N, body: ``m a_B - f_rotors``) less a contact force taken
     as known, ``fk`` (3,) (N, body; zeros: none): the update and its gate see ``fm - fk``.
 
-    Returns in ``out`` (14,): the NIS of the measured force's innovation against the wind alone
+    Returns in ``out`` (15,): the NIS of the measured force's innovation against the wind alone
     (``fm``, the known contact left in; the gate's, of ``fm - fk``, where ``fk`` is zero), the NIS of
     the update, whether the force was used, the model force (world: aerodynamic plus the
     force-balance gain's correction) and torque (body) at the updated state, the NIS of the power
     innovations, that correction ``(g_T - 1)(f_aero + f_rotors)`` (world, N), and the force-side
     contact test's NIS: the smaller of the gate's (``fm - fk``) and the first, so the force that
     either the wind with the known contact or the wind alone explains is not flagged (all three
-    equal where ``fk`` is zero).
+    equal where ``fk`` is zero), and whether the drag scales and the inflow gain learnt from this
+    sample (1.0 or 0.0: the caller's learning window counts these samples' time).
 
     Cost (each sample runs this): the model's inflow at the airspeed and at the six of the
     central-difference Jacobian is solved in one lockstep pass (:func:`_est_inflow_lockstep`, the
@@ -905,24 +944,46 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
             Pc[6, j] = (1.0 - az) * Pc[6, j] + az * Pc[2, j]
         for i in range(nx):
             Pc[i, 6] = (1.0 - az) * Pc[i, 6] + az * Pc[i, 2]
+    # with the drag learnt (9 entries): the body drag scale and the inflow gain, entries 7 and 8; they
+    # learn while the vehicle manoeuvres (horizontal ground speed v_hold or more: in steady wind the
+    # airspeed then changes in a known way) at an airspeed in [v_drag, v_learn], and within the
+    # caller's learning window (drag_adapt); the wind is then taken as steady (its process noise
+    # times qd_factor), or it would follow the force's oscillation around the manoeuvre that tells
+    # the drag's shape (a random walk of q_wind follows a circle's period)
+    split = p > 5
+    gs2 = v_W[0] * v_W[0] + v_W[1] * v_W[1]
+    va2 = 0.0
+    for i in range(3):
+        va2 += (v_W[i] - x[i]) * (v_W[i] - x[i])
+    drag_on = (split and adapt and drag_adapt and v_drag < math.inf and gs2 >= v_hold * v_hold
+               and v_drag * v_drag <= va2 <= v_learn * v_learn)
+    if drag_on:
+        q = q * qd_factor
     for i in range(3):
         Pc[i, i] += q * dt
     for j in range(min(p, 3)):
         Pc[3 + j, 3 + j] += qg[j] * dt
+    if split:
+        Pc[7, 7] += qg[2] * dt
+        Pc[8, 8] += qg[2] * dt
     gT = 1.0
     gP = 1.0
-    sD = 1.0
+    sR = 1.0
+    sB = 1.0
+    gL = 1.0
     if p > 0:
         gT = math.exp(x[3])
         gP = math.exp(x[4])
-        sD = math.exp(x[5])
-    # the eighth entry (optional, with the drag scale): ln g_λ, a gain on the model's inflow term k_λ,
-    # a consider parameter: never updated (held at 0), its uncertainty enters the innovations
-    infl = p > 4
-    # the drag scale is held while the vehicle hovers (horizontal ground speed below v_hold): in
-    # steady wind the airspeed then does not change, and the force fixes only the product of the
-    # scale and the airspeed
-    hold_d = p > 3 and v_drag < math.inf and v_W[0] * v_W[0] + v_W[1] * v_W[1] < v_hold * v_hold
+        sR = math.exp(x[5])
+        sB = sR
+    if split:
+        sB = math.exp(x[7])
+        gL = math.exp(x[8])
+    kin = k_inflow * gL
+    # the drag scales and the inflow gain are held while the vehicle hovers (horizontal ground speed
+    # below v_hold): in steady wind the airspeed then does not change, and the force fixes only the
+    # product of a scale and the airspeed
+    hold_d = (not drag_on) if split else (p > 3 and v_drag < math.inf and gs2 < v_hold * v_hold)
     Tn = 0.0
     for i in range(n):
         Tn += kf_veh * w[i] * w[i]
@@ -938,11 +999,11 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
         VV[1 + 2 * j, j] += h
         VV[2 + 2 * j, j] = VV[1 + 2 * j, j] - 2 * h
     c = 1.0 / (2.0 * rho * area)
-    _est_inflow_lockstep(w, VV, 7, k_f, c, k_inflow, nit, L)
+    _est_inflow_lockstep(w, VV, 7, k_f, c, kin, nit, L)
     vr = VV[0]
     f0, m0, P0 = Wk[o_f0], Wk[o_m0], Wk[o_p0]
     fp, fmn, mp, Pp, Pn = Wk[o_fp], Wk[o_fn], Wk[o_mp], Wk[o_pp], Wk[o_pn]
-    dxy, cda, et = d_xy * sD, cd_area * sD, eta / gP
+    dxy, cda, et = d_xy * sR, cd_area * sB, eta / gP
     _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, f0, m0, P0)
     # Jacobian of (f, P) w.r.t. v_r_B by central differences, then w.r.t. w_W: dv_r/dw = -R^T
     Jv = Wk[o_jv:o_jv + M]
@@ -965,29 +1026,35 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
             H[i, j] = s * gT if i < 3 else s
     if p > 0:
         # d/d ln g_T of g_T f + (g_T - 1)(0, 0, -Tn); d/d ln g_P: the power above idle;
-        # d/d ln s_D: the drag part of the force (the model is linear in the drag coefficients)
+        # d/d ln s_R, ln s_B: the drag parts of the force (the model is linear in the drag
+        # coefficients, and its inflow does not depend on them)
         for i in range(3):
             H[i, 3] = gT * f0[i]
         H[2, 3] -= gT * Tn
         for i in range(n):
             H[3 + i, 4] = P0[i] - p_idle
-        # the model without drag: the same inflow (it does not depend on the drag coefficients)
-        _est_model_solved(w, vr, L, 0, k_f, rho, rpos, 0.0, d_z, 0.0, et, p_idle, fp, mp, Pp)
-        if vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2] >= v_drag * v_drag:
+        drag_in = vr[0] * vr[0] + vr[1] * vr[1] + vr[2] * vr[2] >= v_drag * v_drag
+        if drag_in and not split:  # one scale on both drags: the model without drag
+            _est_model_solved(w, vr, L, 0, k_f, rho, rpos, 0.0, d_z, 0.0, et, p_idle, fp, mp, Pp)
             for i in range(3):
                 H[i, 5] = gT * (f0[i] - fp[i])
-        if infl:
+        if drag_in and split:
+            _est_model_solved(w, vr, L, 0, k_f, rho, rpos, 0.0, d_z, cda, et, p_idle, fp, mp, Pp)
+            _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, 0.0, et, p_idle, fmn, mp, Pn)
+            for i in range(3):
+                H[i, 5] = gT * (f0[i] - fp[i])
+                H[i, 7] = gT * (f0[i] - fmn[i])
             # d/d ln g_λ by central differences in ln k_λ (the inflow solved again at k_λ e^±hl; L is
             # not needed after this: the updated state's model solves its own)
             hl = 0.01
-            _est_inflow_lockstep(w, VV, 1, k_f, c, k_inflow * math.exp(hl), nit, L)
+            _est_inflow_lockstep(w, VV, 1, k_f, c, kin * math.exp(hl), nit, L)
             _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, fp, mp, Pp)
-            _est_inflow_lockstep(w, VV, 1, k_f, c, k_inflow * math.exp(-hl), nit, L)
+            _est_inflow_lockstep(w, VV, 1, k_f, c, kin * math.exp(-hl), nit, L)
             _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, fmn, mp, Pn)
             for i in range(3):
-                H[i, 7] = gT * (fp[i] - fmn[i]) / (2 * hl)
+                H[i, 8] = gT * (fp[i] - fmn[i]) / (2 * hl)
             for i in range(n):
-                H[3 + i, 7] = (Pp[i] - Pn[i]) / (2 * hl)
+                H[3 + i, 8] = (Pp[i] - Pn[i]) / (2 * hl)
     y, Rn = Wk[o_y], Wk[o_rn]
     for i in range(3):
         y[i] = fm[i] - fk[i] - gT * f0[i]
@@ -1075,12 +1142,12 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
                 _lu_solve(A, nr, piv, b)
             for a in range(nr):
                 KT[a, j] = b[a]
-        schmidt = p > 0 and (not learn or hold_d or infl)
+        schmidt = p > 0 and (not learn or hold_d)
         if schmidt:
-            # the gains held (or, hovering, the drag scale; and the inflow gain, a consider parameter):
-            # a Schmidt update (valid for any gain matrix, Joseph form)
+            # the gains held (or, hovering, the drag scales and the inflow gain): a Schmidt update
+            # (valid for any gain matrix, Joseph form)
             for j in range(3, nx):
-                if learn and not ((hold_d and j == 5) or j == 7):
+                if learn and not (hold_d and (j == 5 or j >= 7)):
                     continue
                 for a in range(nr):
                     KT[a, j] = 0.0
@@ -1134,6 +1201,7 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
                 s += ys[a] * b[a]
         out[1] = s
     out[2] = 1.0 if force_in else 0.0
+    out[14] = 1.0 if (drag_on and learn) else 0.0
     if p > 0:
         for j in range(3):
             if x[3 + j] > bound[j]:
@@ -1142,19 +1210,57 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
                 x[3 + j] = -bound[j]
         gT = math.exp(x[3])
         gP = math.exp(x[4])
-        sD = math.exp(x[5])
-        dxy, cda, et = d_xy * sD, cd_area * sD, eta / gP
+        sR = math.exp(x[5])
+        sB = sR
+    if split:
+        for j in (7, 8):
+            if x[j] > bound[2]:
+                x[j] = bound[2]
+            elif x[j] < -bound[2]:
+                x[j] = -bound[2]
+        sB = math.exp(x[7])
+        kin = k_inflow * math.exp(x[8])
+    if p > 0:
+        dxy, cda, et = d_xy * sR, cd_area * sB, eta / gP
     # the model at the updated state: the wrench the estimator subtracts
     for i in range(3):
         vr[i] = (R[0, i] * (v_W[0] - x[0]) + R[1, i] * (v_W[1] - x[1]) + R[2, i] * (v_W[2] - x[2]))
-    _est_inflow_lockstep(w, VV, 1, k_f, c, k_inflow, nit, L)
+    _est_inflow_lockstep(w, VV, 1, k_f, c, kin, nit, L)
     _est_model_solved(w, vr, L, 0, k_f, rho, rpos, dxy, d_z, cda, et, p_idle, f0, m0, P0)
+    if wb is not None:  # the body rates: the hubs' own velocities
+        _est_rotation_torque(w, wb, vr, rpos, L, c, dxy, d_z, m0)
     # the force-balance gain's correction (g_T - 1)(f + (0, 0, -Tn)), body
     c0, c1, c2 = (gT - 1.0) * f0[0], (gT - 1.0) * f0[1], (gT - 1.0) * (f0[2] - Tn)
     for i in range(3):
         out[10 + i] = R[i, 0] * c0 + R[i, 1] * c1 + R[i, 2] * c2
         out[3 + i] = R[i, 0] * f0[0] + R[i, 1] * f0[1] + R[i, 2] * f0[2] + out[10 + i]
         out[6 + i] = m0[i]
+
+
+@nb.njit(cache=True)
+def ident_restart(xs, Ps, x, prior):
+    """The identifying filter (``xs``, ``Ps``; with ``adapt_drag``) restarted from the wind filter's
+    estimate ``x`` with the prior covariance ``diag(prior)``: until the drag first learns, so that its
+    steady wind starts from a converged one, not from calm air (from 0 in 9 m/s of wind, the first
+    updates took the scales to their bounds)."""
+    for j in range(xs.shape[0]):
+        xs[j] = x[j]
+        for k in range(xs.shape[0]):
+            Ps[j, k] = 0.0
+        Ps[j, j] = prior[j]
+
+
+@nb.njit(cache=True)
+def take_identified(x, P, xs, Ps):
+    """The identifying filter's drag scales and inflow gain (entries 5, 7, 8 of ``xs``, ``Ps``; with
+    ``adapt_drag``) into the wind filter's ``x``, ``P``: their values and variances, uncorrelated
+    with the rest (the filter holds them: their uncertainty enters its innovations)."""
+    for j in (5, 7, 8):
+        x[j] = xs[j]
+        for k in range(P.shape[1]):
+            P[j, k] = 0.0
+            P[k, j] = 0.0
+        P[j, j] = Ps[j, j]
 
 
 @nb.njit(cache=True)
@@ -1195,9 +1301,19 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "restore_wind_onset", "restore_wind_lookback",
                "release_torque_keep2", "release_torque_force_keep2", "track_during_contact",
                "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro",
-               "track_min_airspeed", "onset_gate", "onset_confirm", "adapt_drag_ground_speed")
+               "track_min_airspeed", "onset_gate", "onset_confirm", "adapt_drag_ground_speed",
+               "adapt_drag_window", "adapt_drag_q_factor", "adapt_sigma0", "adapt_sigma0_drag",
+               "adapt_sigma0_inflow", "adapt_drag_noise_factor", "hub_velocities")
 #: the slot of the wind filter's drag-hold ground speed in the parameter vector
 _FP_DRAG_GROUND_SPEED = OBS_FPARAMS.index("adapt_drag_ground_speed")
+#: the slots of the drag's learning window and of the wind's process noise factor within it
+_FP_DRAG_WINDOW = OBS_FPARAMS.index("adapt_drag_window")
+_FP_DRAG_Q_FACTOR = OBS_FPARAMS.index("adapt_drag_q_factor")
+#: the first of the prior 1-sigmas (adapt_sigma0, then _drag and _inflow)
+_FP_SIGMA0 = OBS_FPARAMS.index("adapt_sigma0")
+_FP_DRAG_NOISE = OBS_FPARAMS.index("adapt_drag_noise_factor")
+#: whether the model's torque includes the hub velocities of the body rates
+_FP_HUB = OBS_FPARAMS.index("hub_velocities")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
@@ -1205,11 +1321,13 @@ OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
              "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47, "c_hold_W": 48, "c_n": 51,
              "c_gated": 52, "prev_gyro": 53, "imu_raw": 56, "imu_since": 62, "imu_has": 64,
-             "onset_n": 66}
-OBS_STATE_SIZE = 67
+             "onset_n": 66, "drag_time": 67}
+OBS_STATE_SIZE = 68
 #: slots of the onset confirmation (``onset_confirm``): its lower level and count in ``fp``, its run in ``S``
 OBS_ONSET_GATE = OBS_FPARAMS.index("onset_gate")
 _S_ONSET_N = OBS_STATE["onset_n"]
+#: the slot of the drag's learning time (s of samples it learnt from)
+_S_DRAG_TIME = OBS_STATE["drag_time"]
 #: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
 OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
@@ -1279,7 +1397,7 @@ def _obs_contact_ended(S, WP, t, fp):
     for i in range(6):
         S[i] = 0.0
     for i in range(3):
-        for j in range(WP.shape[0]):
+        for j in range(WP.shape[1]):
             WP[i, j] = 0.0
             WP[j, i] = 0.0
         WP[i, i] = fp[51] * fp[51]
@@ -1303,8 +1421,11 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
 
     State (updated in place): ``S`` (:data:`OBS_STATE`), the wind filter's state ``WX`` (3,) (the
     wind), (7,) (with online adaptation: the wind, the model's log-gains and the vertical wind's mean,
-    :func:`wind_ekf_step`) or (8,) (and the inflow term's consider state, ``adapt_drag_inflow_sigma``)
-    and its covariance ``WP``, last accepted sample per channel ``last_has``
+    :func:`wind_ekf_step`) and its covariance ``WP`` (3, 3) or (7, 7); learning the drag
+    (``adapt_drag``), ``WX`` (18,) and ``WP`` (18, 9): the wind filter's nine entries (with the body
+    drag scale and the inflow gain) and their covariance, then the identifying filter's (the
+    drag learnt with the wind nearly steady, :meth:`aerowrench.estimation.wind.WindEstimator.step`;
+    its time learnt in ``S``), last accepted sample per channel ``last_has``
     (7,), ``last_t`` (7,), ``last_val`` (7, max(4, n)), the release rule's ring of the last ``M``
     samples' ``(f_ext_W, f_contact_W, previous flag, m_ext_B, m_contact_B, saturated, wind_W)``
     ``HIST`` (M, 17) (wind mode), ``counts`` (12,)
@@ -1320,29 +1441,47 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     present = flags[7:14]
     present[:] = True
     present[6] = has_pw
-    nw = wind_ekf_work_size(n, WX.shape[0])
-    buf = np.empty(63 + 3 * n + nw)
+    # with adapt_drag, WX (18,) and WP (18, 9) carry the identifying filter's state after the wind
+    # filter's (rows 9-17): its drag scales and inflow gain learnt with the wind taken as steady
+    nxm = WP.shape[1]
+    ident = WX.shape[0] > nxm
+    WXm, WPm = WX[:nxm], WP[:nxm]
+    WXs, WPs = WX[nxm:], WP[nxm:]
+    nw = wind_ekf_work_size(n, nxm)
+    buf = np.empty(82 + 3 * n + nw)
+    wout_s = buf[64 + 3 * n + nw:79 + 3 * n + nw]  # the identifying filter's outputs
+    fk0 = buf[79 + 3 * n + nw:82 + 3 * n + nw]  # and its known contact: none
+    fk0[:] = 0.0
+    sig_fs = np.empty(3)  # and its measurement noise (its wind steady: the model's error is correlated)
+    sig_ps = np.empty(n)
+    for i in range(3):
+        sig_fs[i] = sig_f[i] * fp[_FP_DRAG_NOISE]
+    # the identifying filter's prior (WindEstimator.initial_state)
+    prior = np.empty(9)
+    for j in range(9):
+        prior[j] = (fp[51] * fp[51] if j < 3 else fp[_FP_SIGMA0] ** 2 if j < 5 else
+                    fp[_FP_SIGMA0 + 2] ** 2 if j == 8 else 1e-6 if j == 6 else fp[_FP_SIGMA0 + 1] ** 2)
     h_acc = buf[0:3]
     h_gyr = buf[3:6]
     h_vel = buf[6:9]
     h_q = buf[9:13]
     R = buf[13:22].reshape((3, 3))
     fm = buf[22:25]
-    wout = buf[25:39]
-    e = buf[39:45]
-    a_prev = buf[45:51]
-    # online adaptation: the wind filter's state carries the model's log-gains (WX (6,)) or not (3,)
-    qg = buf[51:54]
-    gbound = buf[54:57]
-    fmW = buf[57:60]  # the measured external force, world (the wind tracked during contact)
-    fk = buf[60:63]  # the contact taken as known, body (the wind tracked during contact)
+    wout = buf[25:40]
+    e = buf[40:46]
+    a_prev = buf[46:52]
+    # online adaptation: the wind filter's state carries the model's log-gains or not (3,)
+    qg = buf[52:55]
+    gbound = buf[55:58]
+    fmW = buf[58:61]  # the measured external force, world (the wind tracked during contact)
+    fk = buf[61:64]  # the contact taken as known, body (the wind tracked during contact)
     n_rel = HIST.shape[0] - 1  # the release window (2/K), in samples
     qg[0], qg[1], qg[2] = fp[53], fp[53], fp[54]
     gbound[0], gbound[1], gbound[2] = fp[55], fp[55], fp[56]
-    h_om = buf[63:63 + n]
-    h_pw = buf[63 + n:63 + 2 * n]
-    sig_p = buf[63 + 2 * n:63 + 3 * n]
-    wwork = buf[63 + 3 * n:63 + 3 * n + nw]  # the wind filter's scratch
+    h_om = buf[64:64 + n]
+    h_pw = buf[64 + n:64 + 2 * n]
+    sig_p = buf[64 + 2 * n:64 + 3 * n]
+    wwork = buf[64 + 3 * n:64 + 3 * n + nw]  # the wind filter's scratch
     h_pw[:] = 0.0
     wout[:] = 0.0
     a_prev[:] = 0.0
@@ -1554,10 +1693,27 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 learn = (t - t0 >= fp[24] and t >= S[43] + fp[24] and not saturated and not known)
                 for i in range(6):
                     a_prev[i] = S[27 + i]
-                wind_ekf_step(WX, WP, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, fk, use_f, sig_p, sig_f,
+                if ident and S[_S_DRAG_TIME] < fp[_FP_DRAG_WINDOW]:
+                    # the identifying filter (WindEstimator.step): no contact known, no gate
+                    if S[_S_DRAG_TIME] == 0.0:
+                        ident_restart(WXs, WPs, WXm, prior)
+                    use_f_s = use_f and not contact
+                    for i in range(n):
+                        sig_ps[i] = sig_p[i] * fp[_FP_DRAG_NOISE]
+                    rel_s = fp[35] * fp[_FP_DRAG_NOISE]
+                    wind_ekf_step(WXs, WPs, fp[33], wdt, R, h_vel, h_om, h_pw, use_p, fm, fk0,
+                                  use_f_s, sig_ps, sig_fs, rel_s, math.inf, fp[37], fp[38], fp[39], rpos,
+                                  fp[40], fp[41], fp[42], fp[43], fp[44], fp[45], nit, fp[29],
+                                  qg, gbound, learn, fp[57], fp[58], fp[59], fp[60], wout_s, wwork,
+                                  fp[_FP_DRAG_GROUND_SPEED], fp[_FP_DRAG_Q_FACTOR], True)
+                    if wout_s[14] > 0.5:
+                        S[_S_DRAG_TIME] += wdt
+                    take_identified(WXm, WPm, WXs, WPs)
+                wb = h_gyr if fp[_FP_HUB] > 0.5 else fk0  # the body rates (fk0: zeros)
+                wind_ekf_step(WXm, WPm, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, fk, use_f, sig_p, sig_f,
                               fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
                               fp[44], fp[45], nit, fp[29], qg, gbound, learn, fp[57], fp[58], fp[59],
-                              fp[60], wout, wwork, fp[_FP_DRAG_GROUND_SPEED])
+                              fp[60], wout, wwork, fp[_FP_DRAG_GROUND_SPEED], 1.0, False, wb)
                 if use_p:
                     S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
                 S[52] = 1.0 if (known and wout[2] < 0.5) else 0.0

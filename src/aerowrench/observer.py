@@ -1176,7 +1176,12 @@ class Observer:
                       track_during_contact=float(wp.tracks_contact), q_track_factor=wp.q_track_factor,
                       contact_hold_tau=wp.contact_hold_tau, track_min_airspeed=wp.track_min_airspeed,
                       onset_gate=we.onset_gate, onset_confirm=float(wp.onset_confirm),
-                      adapt_drag_ground_speed=wp.adapt_drag_ground_speed)
+                      adapt_drag_ground_speed=wp.adapt_drag_ground_speed,
+                      adapt_drag_window=wp.adapt_drag_window, adapt_drag_q_factor=wp.adapt_drag_q_factor,
+                      adapt_sigma0=wp.adapt_sigma0, adapt_sigma0_drag=wp.adapt_sigma0_drag,
+                      adapt_sigma0_inflow=wp.adapt_sigma0_inflow,
+                      adapt_drag_noise_factor=wp.adapt_drag_noise_factor,
+                      hub_velocities=float(wp.hub_velocities))
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 
@@ -1221,8 +1226,10 @@ class Observer:
         ws = None if we is None else we.initial_state()
         S[OBS_STATE["nis_power_avg"]] = 0.0 if ws is None else ws.nis_power_avg
         ks = {"owner": self.dropped, "S": S,
-              "WX": np.zeros(3) if ws is None else np.array(ws.x, float),
-              "WP": np.eye(3) if ws is None else np.array(ws.P, float),
+              # with adapt_drag the identifying filter's state after the wind filter's (observer_run)
+              "WX": (np.zeros(3) if ws is None
+                     else np.concatenate([ws.x] + ([] if ws.xs is None else [ws.xs]))),
+              "WP": np.eye(3) if ws is None else np.vstack([ws.P] + ([] if ws.Ps is None else [ws.Ps])),
               "last_has": np.zeros(7, bool), "last_t": np.zeros(7),
               "last_val": np.zeros((7, max(4, self.vehicle.n_rotors))),
               "HIST": np.zeros((1 if we is None else self._release_n + 1, 17))}

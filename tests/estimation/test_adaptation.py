@@ -76,9 +76,11 @@ def inefficient(tmp_path_factory):
 
 
 def _gains(obs):
+    """``g_T``, ``g_P``, ``s_R`` and, learning the drag (its identifying filter's state after the
+    filter's), ``s_B``, ``g_λ``."""
     WX = obs._kernel_state()["WX"]
-    assert WX.shape == (7,)
-    return np.exp(WX[3:6])
+    assert WX.shape in ((7,), (18,))
+    return np.exp(WX[[3, 4, 5, 7, 8]] if WX.shape == (18,) else WX[3:6])
 
 
 def test_mass_error_is_learnt_as_the_force_balance_gain(heavy):
@@ -170,7 +172,12 @@ def test_a_push_on_a_mismatched_vehicle_is_not_taken_for_wind(tmp_path, mismatch
 
 
 @pytest.mark.parametrize("field, value", [("adapt_bound", -0.1), ("adapt_vertical_window", 0.0),
-                                          ("adapt_q", float("nan")), ("adapt_max_airspeed", -1.0)])
+                                          ("adapt_q", float("nan")), ("adapt_max_airspeed", -1.0),
+                                          ("adapt_drag_window", 0.0), ("adapt_drag_window", float("nan")),
+                                          ("adapt_drag_noise_factor", 0.5),
+                                          ("adapt_drag_noise_factor", float("inf")),
+                                          ("adapt_drag_q_factor", -0.01), ("adapt_sigma0_inflow", -0.1),
+                                          ("adapt_sigma0_inflow", float("inf"))])
 def test_bad_adaptation_settings_name_the_field(field, value):
     from aerowrench.errors import ParameterError
     from aerowrench.estimation.wind import WindEstimatorParams
@@ -210,26 +217,31 @@ def _speed_rmse(a, out, t0=15.0):
 
 def test_drag_scale_is_learnt_when_the_vehicle_manoeuvres_not_in_hover(tmp_path):
     """Rotor drag ×0.7 in 6 m/s of steady wind. Circling (2 m radius at 1 rad/s: the airspeed changes
-    by ±2 m/s around the circle) the drag scale is observable, and learnt; in hover it is not (the
-    force fixes the product of the scale and the drag at the airspeed): the filter holds the scale
-    while the ground speed is under ``adapt_drag_ground_speed`` (0.5 m/s), so hovering it does not
-    learn it (before that hold it went the wrong way: 2.94 m/s, ``s_D`` 1.56).
+    by ±2 m/s around the circle) the drag is observable, and learnt by the identifying filter: the
+    rotor drag scale to the plant's, the body drag and the inflow term left at the model's. In hover
+    it is not (the force fixes the product of a scale and the drag at the airspeed): the scales are
+    held while the ground speed is under ``adapt_drag_ground_speed`` (0.5 m/s), so hovering they do
+    not move (before that hold a single drag scale went the wrong way: 2.94 m/s, ×1.56).
 
-    Measured, wind speed RMSE over 15-30 s: circling, 1.18 m/s not adapted, 0.084 m/s with the drag
-    scale (``s_D`` 0.755: the lumped model's scale, not the plant's ×0.7); hover, 1.26 m/s not
-    adapted, 1.33 m/s with the gains, 1.56 m/s with the drag scale too (held at 1 exactly).
-    Tolerances: 0.12 m/s and ``s_D`` 0.755 ± 0.05 circling; hover ``s_D`` 1, 1.56 ± 0.15 m/s.
+    Measured, wind speed RMSE over 15-30 s: circling, 1.18 m/s not adapted, 0.027 m/s learning the
+    drag (``s_R`` 0.707, ``s_B`` 0.975, ``g_λ`` 0.994; with one scale for both drags, before the
+    identifying filter, 0.084 m/s and ×0.755); hover, 1.33 m/s with the gains, 1.34 m/s with the
+    drag learning on (the scales held at 1 exactly).
+    Tolerances: 0.06 m/s, ``s_R`` 0.707 ± 0.03, ``s_B`` 1 ± 0.1, ``g_λ`` 1 ± 0.03 circling; hover
+    the scales 1, 1.34 ± 0.15 m/s.
     """
     circ = _flight(tmp_path, "rotor_drag_scale = 0.7", "circle", DRAG.replace("TRAJECTORY", CIRCLE))
     obs, out = _replay(circ, True, adapt_drag=True)
-    assert _speed_rmse(circ, out) <= 0.12
-    assert _gains(obs)[2] == pytest.approx(0.755, abs=0.05)
+    assert _speed_rmse(circ, out) <= 0.06
+    g = _gains(obs)
+    assert g[2] == pytest.approx(0.707, abs=0.03)
+    assert g[3] == pytest.approx(1.0, abs=0.1) and g[4] == pytest.approx(1.0, abs=0.03)
     _, plain = _replay(circ, False)
     assert _speed_rmse(circ, plain) > 1.0
     hov = _flight(tmp_path, "rotor_drag_scale = 0.7", "hover", DRAG.replace("TRAJECTORY", HOVER))
     held, learnt = _replay(hov, True, adapt_drag=True)
-    assert _gains(held)[2] == 1.0
-    assert _speed_rmse(hov, learnt) == pytest.approx(1.56, abs=0.15)
+    assert np.all(_gains(held)[2:] == 1.0)
+    assert _speed_rmse(hov, learnt) == pytest.approx(1.34, abs=0.15)
 
 
 def _power_sensitivity(a, t0=3.0, h=0.05):

@@ -29,14 +29,15 @@ def _hover_speed_rmse(part: str, **wind_estimation) -> float:
 
 def test_the_drag_learnt_on_a_circle_gives_the_hover_the_right_wind():
     """Rotor drag ×0.7, 6.1 m/s of wind. Measured, wind speed RMSE over the hover (20-30 s) after the
-    circle: 0.053 m/s learning the drag scale (the scenario as shipped), 1.35 m/s with the gains
-    only; hovering from the start (``steady_wind_random``, the same wind): 1.41 m/s with the gains,
-    1.53 m/s with the drag scale too (held while the ground speed is under 0.5 m/s: not learnt where
-    it is not observable; before the hold it went the wrong way, 2.62 m/s).
-    Tolerances: 0.053 ± 0.03 m/s; more than 1.2 / 1.2 m/s; 1.53 ± 0.15 m/s.
+    circle: 0.079 m/s learning the drag (the scenario as shipped; 0.053 with one drag scale learnt in
+    the wind filter itself), 1.35 m/s with the gains only; hovering from the start
+    (``steady_wind_random``, the same wind): 1.41 m/s with the gains, 1.41 m/s with the drag learning
+    on too (the scales held while the ground speed is under 0.5 m/s: not learnt where they are not
+    observable; before the hold one scale went the wrong way, 2.62 m/s).
+    Tolerances: 0.079 ± 0.03 m/s; more than 1.2 / 1.2 m/s; 1.41 ± 0.15 m/s.
     """
-    assert _hover_speed_rmse("steady_wind_manoeuvre") == pytest.approx(0.053, abs=0.03)
+    assert _hover_speed_rmse("steady_wind_manoeuvre") == pytest.approx(0.079, abs=0.03)
     assert _hover_speed_rmse("steady_wind_manoeuvre", adapt_drag=False) > 1.2
     assert _hover_speed_rmse("steady_wind_random", adapt=True) > 1.2
     held = _hover_speed_rmse("steady_wind_random", adapt=True, adapt_drag=True)
-    assert held == pytest.approx(1.53, abs=0.15)
+    assert held == pytest.approx(1.41, abs=0.15)

@@ -1,20 +1,23 @@
-"""The drag scale held while the vehicle hovers, and the inflow term's uncertainty (``adapt_drag``).
+"""The drag scales and the inflow gain (``adapt_drag``): held while the vehicle hovers, learnt on a
+manoeuvre by the identifying filter.
 
 In steady wind the airspeed changes only where the ground velocity does: hovering, the force fixes
-the product of the drag scale and the airspeed, so the filter holds the scale (a Schmidt update,
-Joseph form) below ``adapt_drag_ground_speed`` (0.5 m/s). With ``adapt_drag_inflow_sigma`` the
-thrust's dependence on the inflow (``k_inflow``) is taken as uncertain: an eighth entry of the
-state, a consider parameter never updated, whose uncertainty enters the innovations, so that a
-thrust change with the airspeed is not taken for a wind speed (and a drag scale) on the circle.
+the product of a drag scale and the airspeed, so the scales are held (a Schmidt update, Joseph
+form) below ``adapt_drag_ground_speed`` (0.5 m/s). On the manoeuvre an identifying filter, its wind
+taken as steady over the learning window, learns the rotor and body drag scales and the inflow
+gain; the wind filter takes them and holds them.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
 
 from aerowrench.experiments.runner import scenario_run
 from aerowrench.experiments.scenarios import MismatchSpec, find_scenario, load_scenario
+from aerowrench.kernels import OBS_STATE
 from aerowrench.observer import Observer, ObserverConfig
 from aerowrench.sim import simulate
 from aerowrench.vehicle import get_preset
@@ -54,29 +57,36 @@ def _observer(**wind) -> Observer:
     return Observer(cfg, SEED, dt=0.01)
 
 
-@pytest.mark.parametrize("inflow_sigma", [0.0, 0.2])
-def test_compiled_equals_step_with_the_drag_hold_and_the_inflow_state(inflow_sigma):
-    """The first 3 s of the circle (ground speed 0 to 2 m/s: the scale held, then learning), inflow
+@pytest.mark.parametrize("window", [math.inf, 1.0])
+def test_compiled_equals_step_with_the_identifying_filter(window):
+    """The first 3 s of the circle (ground speed 0 to 2 m/s: the scales held, then learning), inflow
     ×1.3, the wind of seed 1002, replayed: the compiled and the readable observer agree to 1e-9 on
-    every column and on the state (seven entries, eight with the inflow term's uncertainty: its
-    entry stays 0)."""
+    every column and on both filters' states (nine entries each), with the learning window open
+    throughout and ending after 1 s of learning (the scales then held where they were)."""
     a = _arrays(_manoeuvre(1002, duration=3.0, mismatch={"inflow_scale": 1.3}).log)
     speed = np.hypot(a["v_W"][:, 0], a["v_W"][:, 1])
     assert (speed[a["t"] > 0.5] < 1.0).any() and (speed > 1.0).any()  # both sides of the hold
-    kw = dict(adapt_drag_airspeed=1.0, adapt_drag_ground_speed=1.0, adapt_drag_inflow_sigma=inflow_sigma)
+    kw = dict(adapt_drag_airspeed=1.0, adapt_drag_ground_speed=1.0, adapt_drag_window=window)
     obs_a, obs_b = _observer(**kw), _observer(**kw)
     ref = obs_a.run(a, compiled=False)
     got = obs_b.run(a)
     for c in ref:
         np.testing.assert_allclose(np.asarray(got[c], float), np.asarray(ref[c], float), rtol=0, atol=1e-9,
                                    err_msg=c)
-    WX, WP = obs_b._kernel_state()["WX"], obs_b._kernel_state()["WP"]
-    assert WX.shape == ((8,) if inflow_sigma else (7,))
-    np.testing.assert_allclose(obs_a.state.wind.x, WX, rtol=0, atol=1e-9)
-    np.testing.assert_allclose(obs_a.state.wind.P, WP, rtol=0, atol=1e-9)
-    assert abs(WX[5]) > 1e-3  # the drag scale learnt on the circle
-    if inflow_sigma:
-        assert WX[7] == 0.0 and WP[7, 7] == pytest.approx(inflow_sigma**2, rel=1e-12)
+    ks = obs_b._kernel_state()
+    WX, WP = ks["WX"], ks["WP"]
+    ws = obs_a.state.wind
+    assert WX.shape == (18,) and WP.shape == (18, 9)
+    np.testing.assert_allclose(np.concatenate([ws.x, ws.xs]), WX, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.vstack([ws.P, ws.Ps]), WP, rtol=0, atol=1e-9)
+    assert ks["S"][OBS_STATE["drag_time"]] == pytest.approx(ws.drag_time, abs=1e-12)
+    # the scales and the inflow gain learnt on the circle, and taken by the wind filter
+    assert all(abs(WX[j]) > 1e-3 for j in (5, 7, 8))
+    np.testing.assert_array_equal(WX[[5, 7, 8]], WX[[14, 16, 17]])
+    if window == math.inf:
+        assert 1.0 < ws.drag_time < 2.6
+    else:  # learnt for 1 s (to a sample), then held
+        assert ws.drag_time == pytest.approx(1.0, abs=0.011)
 
 
 def test_hovering_the_drag_scale_is_held():
@@ -92,13 +102,16 @@ def test_hovering_the_drag_scale_is_held():
     assert x[5] == 0.0 and abs(x[3]) > 0.0  # held exactly; the force-balance gain learns
 
 
-def test_an_inflow_error_is_not_taken_for_drag_with_its_uncertainty():
-    """Inflow ×1.3 (the plant's inflow term 30 % stronger than the model's), the wind of seed 1002: wind
-    speed RMSE over the hover after the circle. Measured: 0.044 m/s with the inflow term's
-    uncertainty (``adapt_drag_inflow_sigma = 0.2``), 3.76 m/s without (its thrust change taken for an
-    airspeed, and the drag scale learnt to match). Tolerances: 0.044 ± 0.03 m/s; without, > 2 m/s."""
+def test_an_inflow_error_is_learnt_not_taken_for_drag():
+    """Inflow ×1.3 (the plant's inflow term 30 % stronger than the model's), the wind of seed 1002
+    (7.2 m/s): wind error over the hover after the circle. Measured, speed / vector RMSE: 0.059 /
+    0.099 m/s with the inflow gain learnt (the default), 0.043 / 0.481 m/s with it taken as known
+    (``adapt_sigma0_inflow = 0``: the thrust's change with the airspeed is taken for a vertical wind
+    and drag). With one drag scale for both drags and the inflow known, before the identifying
+    filter, the speed was 3.76 m/s off. Tolerances: learnt within 0.09 / 0.13 m/s; known, a vector
+    error over 0.35 m/s."""
     mm = {"inflow_scale": 1.3}
-    with_sigma = _manoeuvre(1002, mismatch=mm, adapt_drag_inflow_sigma=0.2).metrics["wind_speed_rmse_m_s"]
-    without = _manoeuvre(1002, mismatch=mm).metrics["wind_speed_rmse_m_s"]
-    assert with_sigma == pytest.approx(0.044, abs=0.03)
-    assert without > 2.0
+    learnt = _manoeuvre(1002, mismatch=mm).metrics
+    known = _manoeuvre(1002, mismatch=mm, adapt_sigma0_inflow=0.0).metrics
+    assert learnt["wind_speed_rmse_m_s"] <= 0.09 and learnt["wind_rmse_m_s"] <= 0.13
+    assert known["wind_rmse_m_s"] > 0.35

@@ -74,10 +74,10 @@ def test_a_confirmed_contact_stays_flagged_once_the_wind_tracks_it():
 def test_the_domain_covers_the_estimates_error_in_strong_wind():
     """Seed 1005 on inflow ×1.3, third contact (1 N at 22 s, about 13.5 m/s of true airspeed, the
     estimate 15-16 m/s). With the domain at 1.25 × the model's fitted range (15.05 m/s) the
-    detectors were off and the contact was flagged 1.2 s late (40 % of its samples); at 1.4 × (the
-    default, 16.9 m/s) it is flagged within 0.01 s, 99.5 % of its samples, released in 0.75 s
-    (measured)."""
+    detectors were off and the contact was flagged 1.18 s late (41 % of its samples); at 1.4 × (the
+    default, 16.9 m/s) it is flagged within 0.04 s, 98 % of its samples, released in 0.28 s
+    (measured; 0.01 s, 99.5 % and 0.75 s before the hubs' velocities were in the model's torque)."""
     lat, rel, share = _contacts(_run(1005, 1.3).log)[2]
-    assert lat <= 0.02 and share > 0.98 and rel < 1.0
+    assert lat <= 0.05 and share >= 0.975 and rel < 1.0
     lat, _, share = _contacts(_run(1005, 1.3, airspeed_margin=0.25).log)[2]
     assert lat == pytest.approx(1.2, abs=0.05) and share < 0.5

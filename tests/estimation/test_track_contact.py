@@ -56,10 +56,10 @@ def _run(seed: int, compiled: bool = True, **wind) -> dict:
 def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     """Run seed 1005 (11-13 m/s, adapting): during the first 1 N contact (8-10 s) the turbulence moves
     the wind by about 2.5 m/s; held, the wind was 4.6 m/s off at the contact's end, the contact
-    estimate turned into a 0.9 N phantom and the flag stayed up 2.66 s after it (latched). Tracked,
-    the three contacts release in 0.24, 0.25, 0.46 s (the first 0.32 s without the onset
-    confirmation), nothing latches, the contact force RMSE goes from 0.81 to 0.44 N and the wind
-    RMSE from 1.55 to 0.82 m/s (measured)."""
+    estimate turned into a phantom and the flag stayed up 2.63 s after it (latched). Tracked, the
+    three contacts release in 0.18, 0.25, 0.43 s, nothing latches, the contact force RMSE goes from
+    0.65 to 0.38 N and the wind RMSE from 1.35 to 0.73 m/s (measured; before the hubs' velocities
+    were in the model's torque 0.24, 0.25, 0.46 s, 0.81 -> 0.44 N, 1.55 -> 0.82 m/s)."""
     res = _run(1005, compiled=False, track_during_contact=True)
     # the compiled chain runs the same rule: the same log to 1e-9
     fast = _run(1005, compiled=True, track_during_contact=True)
@@ -68,14 +68,14 @@ def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     np.testing.assert_allclose(fast.log[cols].to_numpy(float), res.log[cols].to_numpy(float),
                                rtol=0, atol=1e-9)
     m = res.metrics
-    assert m["contact_release_times_s"] == pytest.approx([0.24, 0.25, 0.46], abs=0.05)
+    assert m["contact_release_times_s"] == pytest.approx([0.18, 0.25, 0.43], abs=0.05)
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0
-    assert m["contact_force_rmse_N"] == pytest.approx(0.44, abs=0.05)
-    assert m["wind_rmse_m_s"] == pytest.approx(0.82, abs=0.1)
+    assert m["contact_force_rmse_N"] == pytest.approx(0.38, abs=0.05)
+    assert m["wind_rmse_m_s"] == pytest.approx(0.73, abs=0.1)
     off = _run(1005, compiled=False, track_during_contact=False).metrics  # the wind held
-    assert off["contact_latched"] and off["contact_release_times_s"][0] == pytest.approx(2.66, abs=0.05)
-    assert off["contact_force_rmse_N"] == pytest.approx(0.81, abs=0.05)
-    assert off["wind_rmse_m_s"] == pytest.approx(1.55, abs=0.1)
+    assert off["contact_latched"] and off["contact_release_times_s"][0] == pytest.approx(2.63, abs=0.05)
+    assert off["contact_force_rmse_N"] == pytest.approx(0.65, abs=0.05)
+    assert off["wind_rmse_m_s"] == pytest.approx(1.35, abs=0.1)
 
 
 @pytest.mark.parametrize(("field", "value"), [("contact_hold_tau", 0.0), ("contact_hold_tau", -1.0),
@@ -118,23 +118,25 @@ def test_light_air_holds_the_wind_during_a_contact():
 
 
 def test_the_end_of_a_known_contact_is_not_learnt_as_wind():
-    """``mismatch_contact_1n`` seed 2024, the model's own plant, adapting. Its third contact (1 N at
-    22-24 s, 8-9 m/s of airspeed) carries a yaw torque that saturates the rotors, and the wind is
-    tracked with the contact known. As the contact ends the measured force steps by the known contact.
-    The model's 15 % relative error of the aerodynamic force lets that step through the gate (NIS 9-13
-    against 28.6). The tracked wind then took 1.6 m/s within 0.18 s, and a phantom latched to the
-    run's end: released after 4.64 s (measured), as now without the onset confirmation. With it, its
-    lower level (11.3) holds such samples out while the contact is known, and the flag drops 0.21 s
-    after the contact ends (measured)."""
-    def third_release(**wind):
-        r = run_with_wind("mismatch_contact_1n", 2024, adapt=True, **wind)
+    """``mismatch_contact_1n`` seed 1005 on rotor drag ×0.7, adapting. Its second contact (1 N at
+    15-17 s, 12-13 m/s of airspeed) carries a torque that takes two rotors to their limits, and the
+    wind is tracked with the contact known. As the contact ends the measured force steps by the known
+    contact, and the model's 15 % relative error of the aerodynamic force lets that step through the
+    gate. Without the onset confirmation the tracked wind takes 2.4 m/s of it within 0.2 s, the
+    contact estimate stays at 0.9 N and a phantom latches: released after 3.98 s (measured). With it,
+    its lower level (11.3) holds such samples out while the contact is known, and the flag drops
+    0.24 s after the contact ends (measured). (On seed 2024 of the model's own plant, the case this
+    was found on, the third contact now releases in 0.32 s either way: the hubs' velocities in the
+    model's torque changed it.)"""
+    def second_release(**wind):
+        r = run_with_wind("mismatch_contact_1n", 1005, adapt=True, mismatch={"rotor_drag_scale": 0.7}, **wind)
         t, on = r.log.t.to_numpy(), r.log.true_contact.to_numpy(bool)
         fl = r.log.det_contact_flag.to_numpy(bool)
-        end = np.flatnonzero(on[:-1] & ~on[1:])[2] + 1
+        end = np.flatnonzero(on[:-1] & ~on[1:])[1] + 1
         down = np.flatnonzero(~fl[end:])
         return (t[end + down[0]] - t[end] if len(down) else math.inf), r.metrics["contact_latched"]
 
-    rel, latched = third_release()
-    assert rel < 0.3 and not latched
-    rel, latched = third_release(onset_confirm=0)
-    assert rel > 4.0 and latched
+    rel, latched = second_release()
+    assert rel == pytest.approx(0.24, abs=0.05) and not latched
+    rel, latched = second_release(onset_confirm=0)
+    assert rel > 3.5 and latched

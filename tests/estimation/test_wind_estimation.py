@@ -241,8 +241,9 @@ def test_contact_flag_drops_promptly_although_the_wind_changed_during_the_contac
     0.1 N meanwhile). Either way the stale wind would keep the remainder up when the push ends.
     The release rule sees the step drop of the external force (here of the contact estimate
     itself), restarts the contact estimate and re-acquires the wind: the flag is down 0.13-0.15 s
-    after the push ends (measured, both rules), against 0.50-0.53 s without the rule (the remainder
-    decaying below the threshold; tracked, the force test takes a force the wind alone explains
+    after the push ends (measured, both rules), against 0.40-0.42 s without the rule (the remainder
+    decaying below the threshold; 0.50-0.53 s before the hubs' velocities were in the model's
+    torque; tracked, the force test takes a force the wind alone explains
     as no contact: with only the known contact taken out it kept the flag up past the run's end,
     1.5 s). With
     seeds 1 and 3 the roll torque of the manoeuvre after the push still shows as the detectors
@@ -267,4 +268,4 @@ def test_contact_flag_drops_promptly_although_the_wind_changed_during_the_contac
         if frac == 0.5:
             assert not f[t >= 7.5].any()
     assert out[0.5] == pytest.approx(0.14, abs=0.02)
-    assert out[0.999999] == pytest.approx(0.515, abs=0.03)
+    assert out[0.999999] == pytest.approx(0.41, abs=0.03)

@@ -47,6 +47,7 @@ SHIPPED = {
     "mujoco_wall_wind": ("waypoints", 17.0, (), "constant", True, True, "seed"),
     "steady_wind_random": ("hover", 10.0, (), "constant", True, False, "seed"),
     "steady_wind_manoeuvre": ("circle", 30.0, (), "constant", True, False, "seed"),
+    "turbulence_manoeuvre": ("circle", 30.0, (), "dryden", True, False, "seed"),
     "sweep_contact_turbulence": ("hover", 15.0, ("force",), "dryden", True, False, "seed"),
     "sweep_quiet_turbulence": ("hover", 60.0, (), "dryden", True, False, "seed"),
     "tether_small": ("hover", 12.0, ("force",), None, False, False, "small"),

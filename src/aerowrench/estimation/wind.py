@@ -53,7 +53,7 @@ from scipy import stats
 from .._choices import WIND_METHODS
 from ..aero.model import INFLOW_NEWTON, EstimatorAeroModel
 from ..errors import ParameterError
-from ..kernels import est_model, wind_ekf_step, wind_prep
+from ..kernels import est_model, ident_restart, take_identified, wind_ekf_step, wind_prep
 from ..rotations import quat_to_rotmat
 from ..sensors import Measurement, SensorParams
 from ..vehicle import VehicleParams, rotor_wrench
@@ -191,17 +191,18 @@ class WindEstimatorParams:
         model's domain, the force innovation within the gate), held otherwise: ``g_T`` on the force
         balance (measured force ``g_T f_aero + (g_T - 1) f_rotors``: a mass error is exactly such a
         gain, ``m_model/m_true``; a thrust-coefficient error nearly), ``g_P`` on the electrical power
-        above idle (motor and ESC efficiency) and ``s_D`` on the in-plane rotor drag and the body
-        drag together (only with ``adapt_drag``).
+        above idle (motor and ESC efficiency); with ``adapt_drag`` three more: ``s_R`` on the
+        in-plane rotor drag, ``s_B`` on the body drag and ``g_λ`` on the inflow term ``k_inflow``.
     adapt_sigma0 : float
         Prior 1-sigma of ``ln g_T`` and ``ln g_P`` (dimensionless; 0.03: about 3 %).
     adapt_sigma0_drag : float
-        Prior 1-sigma of ``ln s_D``.
+        Prior 1-sigma of ``ln s_R`` and ``ln s_B``.
     adapt_q, adapt_q_drag : float
-        Random-walk intensities of ``ln g_T``, ``ln g_P`` and of ``ln s_D`` (1/s): how fast the
-        learnt model may drift once it has converged.
+        Random-walk intensities of ``ln g_T``, ``ln g_P`` and of ``ln s_R``, ``ln s_B``, ``ln g_λ``
+        (1/s): how fast the learnt model may drift once it has converged.
     adapt_bound, adapt_bound_drag : float
-        Bounds on ``|ln g_T|``, ``|ln g_P|`` (0.3: ×0.74 to ×1.35) and ``|ln s_D|`` (0.7: ×0.5 to ×2).
+        Bounds on ``|ln g_T|``, ``|ln g_P|`` (0.3: ×0.74 to ×1.35) and on ``|ln s_R|``, ``|ln s_B|``,
+        ``|ln g_λ|`` (0.7: ×0.5 to ×2).
     adapt_vertical_window, adapt_vertical_sigma : float
         In hover a steady vertical wind and the thrust and power gains are not told apart (two
         measurements for three unknowns). While the gains learn, the vertical wind's running mean
@@ -209,15 +210,17 @@ class WindEstimatorParams:
         what persists is the model's error, gusts are wind (a pseudo-measurement on a seventh
         state, the running mean; see :func:`~aerowrench.kernels.wind_ekf_step`).
     adapt_drag : bool
-        Let the drag scale ``s_D`` learn too (off by default: in hover in steady wind a drag scale
+        Let the drag scales ``s_R``, ``s_B`` and the inflow gain ``g_λ`` learn too (off by default:
+        in hover in steady wind a drag scale
         and the airspeed trade off, the powers' dependence on the in-plane airspeed being too weak
         and itself scaled by ``g_P``; measured, a learning scale drifted to ×1.7 at 4.8 m/s and took
         1.9 m/s off the wind). Where the flight manoeuvres (ground-speed changes in steady wind)
-        the scale is observable; it is held while the ground speed is under
-        ``adapt_drag_ground_speed``.
+        the scales are observable, the rotor drag (linear in the airspeed) told from the body drag
+        (quadratic) and the inflow term (the vertical force's change with the airspeed); they are
+        held while the ground speed is under ``adapt_drag_ground_speed``.
     adapt_drag_airspeed : float
-        Airspeed (m/s) from which the drag scale learns (below it the drag force is too small to
-        tell a scale from an airspeed error).
+        Airspeed (m/s) from which the drag scales and the inflow gain learn (below it the drag
+        force is too small to tell a scale from an airspeed error).
     adapt_max_airspeed : float
         Airspeed (m/s) above which the gains do not learn (default inf: no limit). The model's own
         error grows with the airspeed (on the model's own plant, gains learnt at 4.6 m/s in
@@ -286,13 +289,30 @@ class WindEstimatorParams:
         product of the scale and the airspeed, and a learning scale drifts along it. 0.5: about
         twice what station keeping moves the vehicle in steady wind (at most 0.23 m/s in the
         benchmark's flights); 1 and 1.5 m/s were measured alike (docs/wind.md).
-    adapt_drag_inflow_sigma : float
-        With ``adapt_drag``: the model's inflow term ``k_inflow`` (the thrust's change with the
-        airspeed) taken as uncertain, 1-sigma of ``ln k_inflow`` (>= 0; 0, default: taken as known).
-        An eighth entry of the filter's state, a consider parameter (never updated; its uncertainty
-        enters the innovations), so that on a manoeuvre a thrust change with the airspeed is not taken
-        for an airspeed and the drag scale learnt to match it. It costs the other cases: measured in
-        docs/wind.md ("Steady wind after a manoeuvre").
+    adapt_sigma0_inflow : float
+        With ``adapt_drag``: prior 1-sigma of ``ln g_λ``, the gain on the model's inflow term
+        ``k_inflow`` (the thrust's change with the airspeed; >= 0, 0: taken as known). Known, an
+        inflow error, a thrust change with the airspeed, is taken for an airspeed on a manoeuvre
+        and the drag scales learnt to match it (docs/wind.md, "Steady wind after a manoeuvre").
+    hub_velocities : bool
+        The model's torque includes the hubs' own velocities ``w_B × r_i`` (the body rates, from the
+        gyro; methods ``"power"``, ``"force"`` and ``"fusion"``, not ``"mlp"``), which damp a
+        rotation through each rotor's inflow and drag (to first order in them:
+        :func:`~aerowrench.kernels._est_rotation_torque`); the model otherwise lumps every rotor at
+        the airspeed of the CoM. Off, decelerating at the end of a circle at up to 2.3 rad/s of roll
+        rate the remainder test flagged 17-25 false contacts in 20 runs (docs/wind.md).
+    adapt_drag_window : float
+        With ``adapt_drag``: seconds of samples (s, > 0; inf: no end) the drag scales and the
+        inflow gain learn from; then they are held, their uncertainty still in the innovations. An
+        identification manoeuvre at the start of a flight: the learnt drag then serves the rest of
+        it, in which the wind moves freely.
+    adapt_drag_q_factor : float
+        With ``adapt_drag``: factor (>= 0) on the wind's process noise ``q_wind`` while the drag
+        learns. 0 (the default): the wind is taken as steady over the learning window. At the full
+        process noise the wind estimate follows the force's oscillation around a circle (its period
+        6 s), which is what tells the rotor drag (linear in the airspeed) from the body drag
+        (quadratic) and the inflow term, and the scales drift with the model's structural error:
+        measured in docs/wind.md.
     """
 
     method: str = "fusion"
@@ -326,9 +346,9 @@ class WindEstimatorParams:
     adapt_vertical_window: float = 3.0
     adapt_vertical_sigma: float = 0.05
     adapt_drag: bool = False
-    adapt_drag_airspeed: float = 3.0
+    adapt_drag_airspeed: float = 1.5
     adapt_max_airspeed: float = math.inf
-    adapt_bound_drag: float = 0.7
+    adapt_bound_drag: float = 1.0
     track_during_contact: bool | None = None
     contact_hold_tau: float = 1.0
     q_track_factor: float = 0.1
@@ -336,7 +356,11 @@ class WindEstimatorParams:
     onset_confirm: int = 3
     onset_level: float = 0.01
     adapt_drag_ground_speed: float = 0.5
-    adapt_drag_inflow_sigma: float = 0.0
+    adapt_sigma0_inflow: float = 0.3
+    adapt_drag_window: float = 15.0
+    adapt_drag_q_factor: float = 0.01
+    adapt_drag_noise_factor: float = 3.0
+    hub_velocities: bool = True
 
     def __post_init__(self):
         if self.method not in WIND_METHODS:
@@ -381,7 +405,14 @@ class WindEstimatorParams:
         if not (0.0 < self.onset_level < 1.0):
             raise ParameterError("wind.onset_level", f"must be in (0, 1) (a per-sample probability), got "
                                  f"{self.onset_level!r}")
-        for f in ("track_min_airspeed", "adapt_drag_ground_speed", "adapt_drag_inflow_sigma"):
+        if not (math.isfinite(self.adapt_drag_noise_factor) and self.adapt_drag_noise_factor >= 1):
+            raise ParameterError("wind.adapt_drag_noise_factor", f"must be finite and >= 1, got "
+                                 f"{self.adapt_drag_noise_factor!r}")
+        if not (self.adapt_drag_window > 0):  # inf: no end
+            raise ParameterError("wind.adapt_drag_window", f"must be > 0 (inf: no end), got "
+                                 f"{self.adapt_drag_window!r}")
+        for f in ("track_min_airspeed", "adapt_drag_ground_speed", "adapt_sigma0_inflow",
+                  "adapt_drag_q_factor"):
             v = getattr(self, f)
             if not (math.isfinite(v) and v >= 0):
                 raise ParameterError(f"wind.{f}", f"must be finite and >= 0, got {v!r}")
@@ -403,17 +434,26 @@ class WindState(NamedTuple):
     Attributes
     ----------
     x : (3,) wind estimate, world NED (m/s); with online adaptation (7,): the wind, the log-gains
-        ``ln g_T``, ``ln g_P``, ``ln s_D`` (:class:`WindEstimatorParams`) and the vertical wind's
-        running mean (m/s)
-    P : (3, 3) or (7, 7) its covariance
+        ``ln g_T``, ``ln g_P``, ``ln s_R`` (:class:`WindEstimatorParams`) and the vertical wind's
+        running mean (m/s); with ``adapt_drag`` (9,): and ``ln s_B``, ``ln g_λ``
+    P : (3, 3), (7, 7) or (9, 9) its covariance
     nis_power_avg : float, exponential average of the power innovations' NIS
     started : bool, whether a sample has been seen (the MLP's low-pass starts on its first output)
+    drag_time : float, s of samples the drag scales and the inflow gain have learnt from (their
+        learning window, ``adapt_drag_window``)
+    xs : (9,) or None, with ``adapt_drag``: the identifying filter's state (the same entries as
+        ``x``; its wind taken as steady over the learning window), whose drag scales and inflow gain
+        ``x`` takes at each sample of the window
+    Ps : (9, 9) or None, its covariance
     """
 
     x: np.ndarray
     P: np.ndarray
     nis_power_avg: float
     started: bool
+    drag_time: float = 0.0
+    xs: np.ndarray | None = None
+    Ps: np.ndarray | None = None
 
 
 class WindOutput(NamedTuple):
@@ -498,13 +538,14 @@ class WindEstimator:
         self.rpos = np.ascontiguousarray(model.rotor_positions, float)
         self._sensors = sensors
         n = vehicle.n_rotors
-        self._R, self._fm, self._sigp, self._out = np.empty((3, 3)), np.empty(3), np.empty(n), np.zeros(14)
+        self._R, self._fm, self._sigp, self._out = np.empty((3, 3)), np.empty(3), np.empty(n), np.zeros(15)
         pa = self.params
         self.adapting = pa.adapt and pa.method in ("force", "fusion")  # the gains learn from the force
         self._qg = np.array([pa.adapt_q, pa.adapt_q, pa.adapt_q_drag])
         self._gbound = np.array([pa.adapt_bound, pa.adapt_bound, pa.adapt_bound_drag])
         self._zeros_n, self._zeros3 = np.zeros(n), np.zeros(3)
         self.reset()
+        self._ident_prior = None if self.state.Ps is None else np.diag(self.state.Ps).copy()
 
     def initial_state(self) -> WindState:
         """Calm air, with the prior uncertainty ``sigma_p0`` per axis (and, adapting, the nominal model
@@ -513,9 +554,11 @@ class WindEstimator:
         if not self.adapting:
             return WindState(np.zeros(3), np.eye(3) * p.sigma_p0**2, float(self.vehicle.n_rotors), False)
         d = [p.sigma_p0**2] * 3 + [p.adapt_sigma0**2] * 2 + [p.adapt_sigma0_drag**2] + [1e-6]
-        if p.adapt_drag and p.adapt_drag_inflow_sigma > 0:  # the inflow gain, a consider parameter
-            d.append(p.adapt_drag_inflow_sigma**2)
-        return WindState(np.zeros(len(d)), np.diag(d), float(self.vehicle.n_rotors), False)
+        if not p.adapt_drag:
+            return WindState(np.zeros(len(d)), np.diag(d), float(self.vehicle.n_rotors), False)
+        d += [p.adapt_sigma0_drag**2, p.adapt_sigma0_inflow**2]  # the body drag scale, the inflow gain
+        return WindState(np.zeros(len(d)), np.diag(d), float(self.vehicle.n_rotors), False, 0.0,
+                         np.zeros(len(d)), np.diag(d))
 
     def step(self, state: WindState, meas: Measurement, dt: float, contact: bool,
              use_force: bool = True, use_power: bool = True,
@@ -561,7 +604,7 @@ class WindEstimator:
             w = meas.v_W - R @ v_B
             a = -math.expm1(-dt / p.mlp_tau)
             x = w if not state.started else state.x + a * (w - state.x)
-            new = WindState(x, state.P, state.nis_power_avg, True)
+            new = state._replace(x=x, started=True)
             f_a, m_a = self._model_wrench(meas, x)
             return new, WindOutput(x.copy(), f_a, m_a, 0.0, False, np.zeros(3))
         use_p = use_power and p.method in ("power", "fusion") and meas.power is not None
@@ -577,6 +620,27 @@ class WindEstimator:
         fk = R.T @ np.asarray(f_contact_W, float) if known else self._zeros3
         mo = self.model
         x, P = state.x.copy(), state.P.copy()  # the kernel updates in place
+        xs, Ps, drag_time = state.xs, state.Ps, state.drag_time
+        if xs is not None and drag_time < p.adapt_drag_window:
+            # the identifying filter: the drag scales and the inflow gain learnt with the wind taken as
+            # steady (q_wind x adapt_drag_q_factor), every force sample of no contact used (its wind
+            # does not follow the gusts, so a gate would keep most of them out); this filter takes its
+            # scales and their variances, and holds them
+            xs, Ps = xs.copy(), Ps.copy()
+            if drag_time == 0.0:  # until it first learns: restarted from this filter's estimate
+                ident_restart(xs, Ps, x, self._ident_prior)
+            k = p.adapt_drag_noise_factor
+            wind_ekf_step(xs, Ps, p.q_wind, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm,
+                          self._zeros3, use_f and not contact, sig_p * k, self.sig_f * k,
+                          p.model_rel_force * k, np.inf,
+                          mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
+                          mo.eta, mo.p_idle, INFLOW_NEWTON, self.vehicle.k_f, self._qg, self._gbound, adapt,
+                          p.adapt_vertical_window, p.adapt_vertical_sigma, p.adapt_drag_airspeed,
+                          p.adapt_max_airspeed, out, None, p.adapt_drag_ground_speed, p.adapt_drag_q_factor,
+                          True)
+            if out[14] > 0.5:
+                drag_time += dt
+            take_identified(x, P, xs, Ps)
         q = p.q_wind * (p.q_contact_factor if contact and (hold or not known) else
                         p.q_track_factor if known else 1.0)
         gate = self.gate if (p.method == "fusion" and not converging) else np.inf
@@ -590,11 +654,12 @@ class WindEstimator:
                       mo.eta, mo.p_idle, INFLOW_NEWTON, self.vehicle.k_f, self._qg, self._gbound, adapt,
                       p.adapt_vertical_window, p.adapt_vertical_sigma,
                       p.adapt_drag_airspeed if p.adapt_drag else math.inf, p.adapt_max_airspeed, out, None,
-                      p.adapt_drag_ground_speed)
+                      p.adapt_drag_ground_speed, 1.0, False,
+                      np.asarray(meas.gyro_B, float) if p.hub_velocities else self._zeros3)
         nis_p = state.nis_power_avg
         if use_p:
             nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)
-        return (WindState(x, P, nis_p, True),
+        return (WindState(x, P, nis_p, True, drag_time, xs, Ps),
                 WindOutput(x[:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[13]), bool(out[2]),
                            out[10:13].copy(), f_meas_W, float(out[0])))
 

@@ -280,8 +280,9 @@ class WindEstimationSpec(_M):
                                       "default 3")
     onset_level: float | None = Field(None, gt=0, lt=1, description="the lower level, as a per-sample "
                                       "chi-squared (3 dof) tail probability; default 0.01")
-    adapt_drag_inflow_sigma: float = Field(0.0, ge=0, description="with adapt_drag: the inflow term's "
-                                           "uncertainty (1-sigma of ln k_inflow; 0: taken as known)")
+    adapt_sigma0_inflow: float | None = Field(None, ge=0, description="with adapt_drag: prior 1-sigma of "
+                                              "the learnt inflow gain (ln k_inflow; 0: taken as "
+                                              "known); default 0.3")
 
 
 class ForceSpec(_M):
@@ -595,9 +596,9 @@ class Scenario(_M):
             kw["wind"] = dict(model=we.model or self.vehicle.preset, method=we.method, q_wind=we.q_wind,
                               model_rel_force=we.model_rel_force, power_test=we.power_test,
                               adapt=we.adapt, adapt_drag=we.adapt_drag,
-                              track_during_contact=we.track_during_contact,
-                              adapt_drag_inflow_sigma=we.adapt_drag_inflow_sigma)
-            for f in ("track_min_airspeed", "onset_confirm", "onset_level"):  # None: the filter's default
+                              track_during_contact=we.track_during_contact)
+            # None: the filter's default
+            for f in ("track_min_airspeed", "onset_confirm", "onset_level", "adapt_sigma0_inflow"):
                 if getattr(we, f) is not None:
                     kw["wind"][f] = getattr(we, f)
         if localise:
