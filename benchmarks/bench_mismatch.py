@@ -9,7 +9,11 @@ aerodynamic model (``seed.aero.npz``). Per case, seeded runs of shipped scenario
   metric's settling window excluded);
 - ``steady_wind_manoeuvre`` (the same winds; a 20 s circle, 2 m/s over the ground, then 10 s of
   hover): the same two figures over the hover. With ``--adapt`` its observer also learns the drag
-  scale (``adapt_drag``: observable on the circle, not in hover); without, it adapts nothing;
+  and the inflow term (``adapt_drag``: observable on the circle, not in hover); without, it adapts
+  nothing;
+- ``turbulence_manoeuvre`` (the same circle and hover in light Dryden turbulence around 0-8 m/s):
+  the wind speed RMSE over the hover, and the false contact stretches of both manoeuvre flights
+  (contact-free: every flag is false);
 - ``calm_push`` (a 2 N push for 5 s in calm air): the largest shift of the wind estimate during
   the push (m/s) and the contact force RMSE (N, settled samples), mean over the runs;
 - ``sweep_quiet_turbulence`` (contact-free, light Dryden turbulence around 0-8 m/s, 60 s): false
@@ -71,15 +75,18 @@ CASES: tuple[tuple[str, dict], ...] = (
     ("motor efficiency ×0.9", {"motor_efficiency_scale": 0.9}),
 )
 
-#: runs per part: (steady, calm_push, quiet turbulence, 1 N contacts, steady after a manoeuvre)
-RUNS = {"full": (20, 3, 30, 34, 20), "quick": (4, 1, 3, 4, 4)}
+#: runs per part: (steady, calm_push, quiet turbulence, 1 N contacts, steady after a manoeuvre,
+#: turbulence after a manoeuvre)
+RUNS = {"full": (20, 3, 30, 34, 20, 10), "quick": (4, 1, 3, 4, 4, 2)}
 PARTS = ("steady_wind_random", "calm_push", "sweep_quiet_turbulence", "mismatch_contact_1n",
-         "steady_wind_manoeuvre")
-#: the part whose flight manoeuvres before its wind is scored: with --adapt it learns the drag scale too
+         "steady_wind_manoeuvre", "turbulence_manoeuvre")
+#: the parts whose flight manoeuvres before its wind is scored: with --adapt they learn the drag too
 MANOEUVRE = "steady_wind_manoeuvre"
+TURBULENT_MANOEUVRE = "turbulence_manoeuvre"
+MANOEUVRES = (MANOEUVRE, TURBULENT_MANOEUVRE)
 #: simulated seconds per run of each part (the longest jobs go first)
 SECONDS = {"steady_wind_random": 10, "calm_push": 10, "sweep_quiet_turbulence": 60,
-           "mismatch_contact_1n": 30, MANOEUVRE: 30}
+           "mismatch_contact_1n": 30, MANOEUVRE: 30, TURBULENT_MANOEUVRE: 30}
 DETECTOR = "contact"
 WINDOW_S = 0.1
 
@@ -90,10 +97,10 @@ def _part(args):
     sc = load_scenario(find_scenario(part))
     update = {"mismatch": MismatchSpec(**mm)}
     we = {}
-    if part == MANOEUVRE:  # adapting (gains and drag scale) with --adapt, nothing without
+    if part in MANOEUVRES:  # adapting (gains, drag and inflow) with --adapt, nothing without
         we.update(adapt=adapt, adapt_drag=adapt)
-        if adapt and inflow_sigma > 0:
-            we["adapt_drag_inflow_sigma"] = inflow_sigma
+        if adapt and inflow_sigma is not None:
+            we["adapt_sigma0_inflow"] = inflow_sigma
     elif adapt:  # the scenario's [wind_estimation] adapt = true
         we["adapt"] = True
         if drag_all:
@@ -113,6 +120,8 @@ def case_figures(parts: dict) -> dict:
     """The table's figures of one case from its part sweeps (``parts[name] = (summary, runs)``)."""
     steady, steady_runs = parts["steady_wind_random"]
     man, man_runs = parts[MANOEUVRE]
+    tman, tman_runs = parts[TURBULENT_MANOEUVRE]
+    md, td = man["detectors"][DETECTOR], tman["detectors"][DETECTOR]
     _, push_runs = parts["calm_push"]
     quiet, quiet_runs = parts["sweep_quiet_turbulence"]
     cont, cont_runs = parts["mismatch_contact_1n"]
@@ -127,6 +136,12 @@ def case_figures(parts: dict) -> dict:
         "manoeuvre_wind_speed_rmse_m_s": man["wind_speed_rmse_m_s"]["pooled"],
         "manoeuvre_wind_vector_rmse_m_s": float(np.sqrt(np.nanmean([r["metrics"]["wind_rmse_m_s"] ** 2
                                                                     for r in man_runs]))),
+        # in turbulence after the manoeuvre, and the false contacts of both (contact-free) flights
+        "turbulent_manoeuvre_wind_speed_rmse_m_s": tman["wind_speed_rmse_m_s"]["pooled"],
+        "manoeuvre_false_stretches": md["false_stretches_all"] + td["false_stretches_all"],
+        "manoeuvre_false_flag_s": md["false_flag_s"] + td["false_flag_s"],
+        "manoeuvre_runs": len(man_runs) + len(tman_runs),
+        "manoeuvre_latched_runs": md["latched_runs"] + td["latched_runs"],
         "calm_push_wind_shift_m_s": float(np.mean([r["metrics"]["wind_shift_during_contact_m_s"]
                                                    for r in push_runs])),
         "calm_push_contact_force_rmse_N": float(np.mean([r["metrics"]["contact_force_rmse_N"]
@@ -189,7 +204,9 @@ def format_outliers(rows: list[tuple[str, dict]]) -> str:
 
 def format_table(rows: list[tuple[str, dict]]) -> str:
     head = ("case", "steady wind RMSE speed / vector (m/s)",
-            "steady wind after a manoeuvre, speed / vector (m/s)", "calm_push shift (m/s)",
+            "steady wind after a manoeuvre, speed / vector (m/s)",
+            "turbulence after a manoeuvre, speed (m/s); false stretches, flag s (both manoeuvres)",
+            "calm_push shift (m/s)",
             "contact F RMSE (N)",
             "false/h turb. (n, h)", "1 N ≤ 0.1 s", "release med/p90/p99 (s)", "false/h contact sweep",
             "latched (turb., contact)")
@@ -198,6 +215,8 @@ def format_table(rows: list[tuple[str, dict]]) -> str:
         out.append(" | ".join((
             name, f"{fmt_num(f['steady_wind_speed_rmse_m_s'])} / {fmt_num(f['steady_wind_vector_rmse_m_s'])}",
             f"{fmt_num(f['manoeuvre_wind_speed_rmse_m_s'])} / {fmt_num(f['manoeuvre_wind_vector_rmse_m_s'])}",
+            f"{fmt_num(f['turbulent_manoeuvre_wind_speed_rmse_m_s'])}; {f['manoeuvre_false_stretches']}, "
+            f"{f['manoeuvre_false_flag_s']:.1f} s ({f['manoeuvre_runs']} runs)",
             fmt_num(f["calm_push_wind_shift_m_s"]),
             fmt_num(f["calm_push_contact_force_rmse_N"]),
             f"{fmt_num(f['turbulence_false_per_hour'])} ({f['turbulence_false_stretches']}, "
@@ -231,16 +250,16 @@ def main(argv=None) -> None:
                       help="the wind held during a contact ([wind] track_during_contact = false)")
     ap.add_argument("--onset", nargs=2, metavar=("N", "LEVEL"), default=None,
                     help="onset confirmation ([wind] onset_confirm = N, onset_level = LEVEL; N = 0: off)")
-    ap.add_argument("--inflow-sigma", type=float, default=0.0,
-                    help="with --adapt: where the drag scale learns, the inflow term taken as uncertain by "
-                    "this 1-sigma of ln k_inflow ([wind] adapt_drag_inflow_sigma; default 0: known)")
+    ap.add_argument("--inflow-sigma", type=float, default=None,
+                    help="with --adapt: where the drag learns, the prior 1-sigma of the learnt inflow gain "
+                    "(ln k_inflow; [wind] adapt_sigma0_inflow, default 0.3; 0: the inflow taken as known)")
     ap.add_argument("--base-seed", type=SEED, default=1000,
                     help="seed of each part's first run (default 1000; another value: runs the figures "
                     "were not tuned on)")
     a = ap.parse_args(argv)
     onset = None if a.onset is None else (int(a.onset[0]), float(a.onset[1]))
-    if a.inflow_sigma < 0 or (a.inflow_sigma > 0 and not a.adapt):
-        ap.error("--inflow-sigma must be >= 0, and > 0 only with --adapt")
+    if a.inflow_sigma is not None and (a.inflow_sigma < 0 or not a.adapt):
+        ap.error("--inflow-sigma must be >= 0, and is only for --adapt")
     if a.adapt_drag_all and not a.adapt:
         ap.error("--adapt-drag-all needs --adapt")
     cases = [c for c in CASES if a.cases is None or c[0] in a.cases]
@@ -259,10 +278,11 @@ def main(argv=None) -> None:
     wall = time.perf_counter() - t0
     rows = [(name, case_figures(got[i])) for i, (name, _) in enumerate(cases)]
     print(f"model mismatch ({'quick' if a.quick else 'full'}: runs per case steady/calm_push/turbulence/"
-          f"1 N contacts/steady after a manoeuvre = {'/'.join(map(str, counts))}; estimator: nominal model"
-          f"{', adapted online (drag scale: ' if a.adapt else ''}"
-          f"{('every part' if a.adapt_drag_all else 'after the manoeuvre') + ')' if a.adapt else ''}"
-          f"{f', inflow uncertain (1-sigma {a.inflow_sigma:g} in ln k_inflow)' if a.inflow_sigma else ''}"
+          f"1 N contacts/steady and turbulence after a manoeuvre = {'/'.join(map(str, counts))}; "
+          f"estimator: nominal model"
+          f"{', adapted online (drag and inflow: ' if a.adapt else ''}"
+          f"{('every part' if a.adapt_drag_all else 'the manoeuvres') + ')' if a.adapt else ''}"
+          f"{f', inflow gain prior 1-sigma {a.inflow_sigma:g}' if a.inflow_sigma is not None else ''}"
           f"{', wind held during contact' if a.track is False else ', wind tracked during contact'}"
           f"{f', onset confirmation {onset[0]} above p = {onset[1]:g}' if onset and onset[0] else ''}, "
           f"fused contact flag; seeds from {a.base_seed}; "
@@ -271,7 +291,7 @@ def main(argv=None) -> None:
     print(format_outliers(rows))
     if a.json:
         per_case = dict(zip(PARTS, counts, strict=True))
-        drag = "every part" if a.adapt_drag_all else (MANOEUVRE if a.adapt else "none")
+        drag = "every part" if a.adapt_drag_all else (", ".join(MANOEUVRES) if a.adapt else "none")
         write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "adapt_drag": drag,
                             "track": a.track is not False, "onset": None if onset is None else list(onset),
                             "inflow_sigma": a.inflow_sigma, "base_seed": a.base_seed,
