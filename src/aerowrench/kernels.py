@@ -1302,15 +1302,15 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "release_torque_keep2", "release_torque_force_keep2", "track_during_contact",
                "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro",
                "track_min_airspeed", "onset_gate", "onset_confirm", "adapt_drag_ground_speed",
-               "adapt_drag_window", "adapt_drag_q_factor", "adapt_sigma0", "adapt_sigma0_drag",
-               "adapt_sigma0_inflow", "adapt_drag_noise_factor", "hub_velocities")
+               "adapt_drag_window", "adapt_drag_q_factor", "adapt_drag_noise_factor", "hub_velocities",
+               *(f"ident_prior_{j}" for j in range(9)))
 #: the slot of the wind filter's drag-hold ground speed in the parameter vector
 _FP_DRAG_GROUND_SPEED = OBS_FPARAMS.index("adapt_drag_ground_speed")
 #: the slots of the drag's learning window and of the wind's process noise factor within it
 _FP_DRAG_WINDOW = OBS_FPARAMS.index("adapt_drag_window")
 _FP_DRAG_Q_FACTOR = OBS_FPARAMS.index("adapt_drag_q_factor")
-#: the first of the prior 1-sigmas (adapt_sigma0, then _drag and _inflow)
-_FP_SIGMA0 = OBS_FPARAMS.index("adapt_sigma0")
+#: the first of the identifying filter's nine prior variances (WindEstimator.initial_state's)
+_FP_IDENT_PRIOR = OBS_FPARAMS.index("ident_prior_0")
 _FP_DRAG_NOISE = OBS_FPARAMS.index("adapt_drag_noise_factor")
 #: whether the model's torque includes the hub velocities of the body rates
 _FP_HUB = OBS_FPARAMS.index("hub_velocities")
@@ -1450,17 +1450,13 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     nw = wind_ekf_work_size(n, nxm)
     buf = np.empty(82 + 3 * n + nw)
     wout_s = buf[64 + 3 * n + nw:79 + 3 * n + nw]  # the identifying filter's outputs
-    fk0 = buf[79 + 3 * n + nw:82 + 3 * n + nw]  # and its known contact: none
-    fk0[:] = 0.0
+    zeros3 = buf[79 + 3 * n + nw:82 + 3 * n + nw]  # its known contact (none); the rates, hubs off
+    zeros3[:] = 0.0
     sig_fs = np.empty(3)  # and its measurement noise (its wind steady: the model's error is correlated)
     sig_ps = np.empty(n)
     for i in range(3):
         sig_fs[i] = sig_f[i] * fp[_FP_DRAG_NOISE]
-    # the identifying filter's prior (WindEstimator.initial_state)
-    prior = np.empty(9)
-    for j in range(9):
-        prior[j] = (fp[51] * fp[51] if j < 3 else fp[_FP_SIGMA0] ** 2 if j < 5 else
-                    fp[_FP_SIGMA0 + 2] ** 2 if j == 8 else 1e-6 if j == 6 else fp[_FP_SIGMA0 + 1] ** 2)
+    prior = fp[_FP_IDENT_PRIOR:_FP_IDENT_PRIOR + 9]  # the identifying filter's prior variances
     h_acc = buf[0:3]
     h_gyr = buf[3:6]
     h_vel = buf[6:9]
@@ -1701,7 +1697,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     for i in range(n):
                         sig_ps[i] = sig_p[i] * fp[_FP_DRAG_NOISE]
                     rel_s = fp[35] * fp[_FP_DRAG_NOISE]
-                    wind_ekf_step(WXs, WPs, fp[33], wdt, R, h_vel, h_om, h_pw, use_p, fm, fk0,
+                    wind_ekf_step(WXs, WPs, fp[33], wdt, R, h_vel, h_om, h_pw, use_p, fm, zeros3,
                                   use_f_s, sig_ps, sig_fs, rel_s, math.inf, fp[37], fp[38], fp[39], rpos,
                                   fp[40], fp[41], fp[42], fp[43], fp[44], fp[45], nit, fp[29],
                                   qg, gbound, learn, fp[57], fp[58], fp[59], fp[60], wout_s, wwork,
@@ -1709,7 +1705,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     if wout_s[14] > 0.5:
                         S[_S_DRAG_TIME] += wdt
                     take_identified(WXm, WPm, WXs, WPs)
-                wb = h_gyr if fp[_FP_HUB] > 0.5 else fk0  # the body rates (fk0: zeros)
+                wb = h_gyr if fp[_FP_HUB] > 0.5 else zeros3  # the body rates
                 wind_ekf_step(WXm, WPm, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, fk, use_f, sig_p, sig_f,
                               fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
                               fp[44], fp[45], nit, fp[29], qg, gbound, learn, fp[57], fp[58], fp[59],

@@ -1178,10 +1178,10 @@ class Observer:
                       onset_gate=we.onset_gate, onset_confirm=float(wp.onset_confirm),
                       adapt_drag_ground_speed=wp.adapt_drag_ground_speed,
                       adapt_drag_window=wp.adapt_drag_window, adapt_drag_q_factor=wp.adapt_drag_q_factor,
-                      adapt_sigma0=wp.adapt_sigma0, adapt_sigma0_drag=wp.adapt_sigma0_drag,
-                      adapt_sigma0_inflow=wp.adapt_sigma0_inflow,
                       adapt_drag_noise_factor=wp.adapt_drag_noise_factor,
                       hub_velocities=float(wp.hub_velocities))
+            if we._ident_prior is not None:  # the identifying filter's prior, as the Python path's
+                fp.update({f"ident_prior_{j}": float(v) for j, v in enumerate(we._ident_prior)})
             sig_f, rpos = np.asarray(we.sig_f, float), we.rpos
         from .aero.model import INFLOW_NEWTON
 

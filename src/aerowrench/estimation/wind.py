@@ -202,7 +202,7 @@ class WindEstimatorParams:
         (1/s): how fast the learnt model may drift once it has converged.
     adapt_bound, adapt_bound_drag : float
         Bounds on ``|ln g_T|``, ``|ln g_P|`` (0.3: ×0.74 to ×1.35) and on ``|ln s_R|``, ``|ln s_B|``,
-        ``|ln g_λ|`` (0.7: ×0.5 to ×2).
+        ``|ln g_λ|`` (1.0: ×0.37 to ×2.7; a plant with twice the model's body drag needed ×2.15).
     adapt_vertical_window, adapt_vertical_sigma : float
         In hover a steady vertical wind and the thrust and power gains are not told apart (two
         measurements for three unknowns). While the gains learn, the vertical wind's running mean
@@ -307,12 +307,17 @@ class WindEstimatorParams:
         identification manoeuvre at the start of a flight: the learnt drag then serves the rest of
         it, in which the wind moves freely.
     adapt_drag_q_factor : float
-        With ``adapt_drag``: factor (>= 0) on the wind's process noise ``q_wind`` while the drag
-        learns. 0 (the default): the wind is taken as steady over the learning window. At the full
-        process noise the wind estimate follows the force's oscillation around a circle (its period
-        6 s), which is what tells the rotor drag (linear in the airspeed) from the body drag
-        (quadratic) and the inflow term, and the scales drift with the model's structural error:
-        measured in docs/wind.md.
+        With ``adapt_drag``: factor (>= 0) on the identifying filter's wind process noise ``q_wind``
+        while it learns the drag (0.01: a nearly steady wind; 0: steady). At the full process noise
+        the wind estimate follows the force's oscillation around a circle (its period 6 s), which
+        is what tells the rotor drag (linear in the airspeed) from the body drag (quadratic) and the
+        inflow term, and the scales drift with the model's structural error; held steady (0), its
+        scales take up the gusts of turbulent air: measured in docs/wind.md.
+    adapt_drag_noise_factor : float
+        With ``adapt_drag``: factor (>= 1) on the identifying filter's measurement noise (force and
+        power 1-sigmas and the model's relative force error; 3). The model's error is correlated
+        over a manoeuvre, and a filter that takes it for white noise at 100 Hz takes each sample for
+        new evidence: at 1 its scales ran to their bounds at high airspeed (docs/wind.md).
     """
 
     method: str = "fusion"
@@ -545,7 +550,9 @@ class WindEstimator:
         self._gbound = np.array([pa.adapt_bound, pa.adapt_bound, pa.adapt_bound_drag])
         self._zeros_n, self._zeros3 = np.zeros(n), np.zeros(3)
         self.reset()
+        # the identifying filter (adapt_drag): its prior variances and its force noise
         self._ident_prior = None if self.state.Ps is None else np.diag(self.state.Ps).copy()
+        self._sig_f_ident = self.sig_f * self.params.adapt_drag_noise_factor
 
     def initial_state(self) -> WindState:
         """Calm air, with the prior uncertainty ``sigma_p0`` per axis (and, adapting, the nominal model
@@ -631,7 +638,7 @@ class WindEstimator:
                 ident_restart(xs, Ps, x, self._ident_prior)
             k = p.adapt_drag_noise_factor
             wind_ekf_step(xs, Ps, p.q_wind, dt, R, np.asarray(meas.v_W, float), w, Pm, use_p, fm,
-                          self._zeros3, use_f and not contact, sig_p * k, self.sig_f * k,
+                          self._zeros3, use_f and not contact, sig_p * k, self._sig_f_ident,
                           p.model_rel_force * k, np.inf,
                           mo.k_f, mo.rho, mo.rotor_area, self.rpos, mo.d_xy, mo.d_z, mo.cd_area, mo.k_inflow,
                           mo.eta, mo.p_idle, INFLOW_NEWTON, self.vehicle.k_f, self._qg, self._gbound, adapt,
