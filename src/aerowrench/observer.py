@@ -417,6 +417,10 @@ class Estimate:
     saturated : bool, a rotor at a speed limit (:class:`ValiditySection`)
     model_valid : bool, the rotor speeds and the estimated airspeed lie where the vehicle's and the
         aerodynamic model hold (:class:`ValiditySection`)
+    model_scale : (5,) or None, with online adaptation: the model's learnt terms as factors on it
+        (g_T, g_P, s_R, s_B, g_λ; dimensionless, 1: as fitted)
+    drag_learnt_s : float or None, with online adaptation: s of samples the drag and the inflow term
+        have been learnt from (0 unless ``adapt_drag``)
     """
 
     t: float
@@ -436,6 +440,8 @@ class Estimate:
     dropped: tuple[str, ...] = ()
     saturated: bool = False
     model_valid: bool = True
+    model_scale: np.ndarray | None = None
+    drag_learnt_s: float | None = None
 
     def values(self) -> dict[str, object]:
         """Schema base name → value (vectors as arrays): what a recorder writes."""
@@ -445,6 +451,8 @@ class Estimate:
         if self.wind_W is not None:
             out.update(est_wind_W=self.wind_W, est_f_aero_W=self.f_aero_W, est_m_aero_B=self.m_aero_B,
                        est_f_contact_W=self.f_contact_W, est_m_contact_B=self.m_contact_B)
+        if self.model_scale is not None:
+            out.update(est_model_scale=self.model_scale, est_drag_learnt=self.drag_learnt_s)
         if self.contact_point_B is not None:
             out.update(est_contact_point_B=self.contact_point_B,
                        est_contact_point_std_B=self.contact_point_std_B)
@@ -518,6 +526,16 @@ class ObserverState(NamedTuple):
     c_gated: bool = False
     repeat: dict | None = None
     onset_n: int = 0
+
+
+def model_scale(x) -> np.ndarray:
+    """The model's learnt terms (g_T, g_P, s_R, s_B, g_λ) (5,) from the wind filter's state ``x``
+    (7,) or (9,) (:class:`~aerowrench.estimation.wind.WindState`; the logarithms of the terms at 3-5
+    and 7-8): s_B is s_R and g_λ is 1 where the drag is not learnt."""
+    x = np.asarray(x, dtype=float)
+    sR = math.exp(x[5])
+    return np.array([math.exp(x[3]), math.exp(x[4]), sR, math.exp(x[7]) if x.size >= 9 else sR,
+                     math.exp(x[8]) if x.size >= 9 else 1.0])
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -783,7 +801,9 @@ class Observer:
         """The ``est_*`` and ``det_*`` log columns :meth:`Estimate.row` gives, in schema order."""
         from .sim import schema
 
-        cols = [c for c in schema.columns(0, prefixes=("est_",), wind=self.wind_estimator is not None,
+        we = self.wind_estimator
+        cols = [c for c in schema.columns(0, prefixes=("est_",), wind=we is not None,
+                                          adapt=we is not None and we.adapting,
                                           localisation=self.localiser is not None) if c != "t"]
         return cols + [c for d in self.detector_names for c in schema.detector_columns(d)]
 
@@ -988,10 +1008,13 @@ class Observer:
         self.coasted_samples += coasting
         self.saturated_samples += saturated
         self.model_invalid_samples += not model_valid
+        scale = learnt = None
+        if we is not None and we.adapting:
+            scale, learnt = model_scale(wind_state.x), wind_state.drag_time
         return Estimate(t, f_ext, m_ext, wind_W,
                         None if we is None else aero[0], None if we is None else aero[1],
                         f_c, m_c, dets, contact, c_pt, c_std, valid, coasting,
-                        tuple(ch for ch, g in ok.items() if not g), saturated, model_valid)
+                        tuple(ch for ch, g in ok.items() if not g), saturated, model_valid, scale, learnt)
 
     def _wind_p_reset(self, P):
         """The wind filter's covariance with the wind's uncertainty reset to ``sigma_p0`` (the learnt
@@ -1270,6 +1293,7 @@ class Observer:
         if not compiled or self.compiled_reason is not None:
             return self._run_steps(a, N)
         from .kernels import OBS_OUT, OBS_OUT_SIZE, observer_run
+        from .sim.schema import MODEL_TERMS
 
         kc, ks = self._kernel_config(), self._kernel_state()
         has_pw = a["power"] is not None
@@ -1288,6 +1312,9 @@ class Observer:
                 res[f"est_{base}_{c}"] = out[OBS_OUT[base] + j]
         for base in ("valid", "saturated", "model_valid"):
             res[f"est_{base}"] = out[OBS_OUT[base]] > 0.5
+        for j, c in enumerate(MODEL_TERMS):
+            res[f"est_model_scale_{c}"] = out[OBS_OUT["model_scale"] + j]
+        res["est_drag_learnt"] = out[OBS_OUT["drag_learnt"]]
         contact = out[OBS_OUT["contact"]] > 0.5
         thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate,
                "power": dm.power_gate}

@@ -41,3 +41,40 @@ def test_the_drag_learnt_on_a_circle_gives_the_hover_the_right_wind():
     assert _hover_speed_rmse("steady_wind_random", adapt=True) > 1.2
     held = _hover_speed_rmse("steady_wind_random", adapt=True, adapt_drag=True)
     assert held == pytest.approx(1.41, abs=0.15)
+
+
+def _learnt(part: str, **wind_estimation):
+    sc = load_scenario(find_scenario(part))
+    sc = sc.model_copy(update={"mismatch": MismatchSpec(rotor_drag_scale=0.7),
+                               "wind_estimation": sc.wind_estimation.model_copy(update=wind_estimation)})
+    o = run_scenario(sc, None, seed=SEED, figures=False)
+    return o.result.log, o.result.metrics
+
+
+def test_the_log_says_what_the_model_learnt_and_from_how_much_flight():
+    """``est_model_scale_*`` and ``est_drag_learnt`` (and the run's metrics) on rotor drag ×0.7, 6.1 m/s
+    of wind. Measured: after the circle ``s_R`` 0.696 (the plant's 0.7), ``s_B`` 0.997, ``g_λ``
+    0.981, learnt from 15.0 s of samples (the window, from 1.5 s on), held through the hover;
+    hovering from the start nothing of the drag is learnt: 0 s, ``s_R`` = ``s_B`` = ``g_λ`` = 1
+    exactly, while the gains take the force (``g_T`` 1.025, ``g_P`` 0.982). Tolerances 0.02 on the
+    scales, one sample on the time; the metrics are the log's last row.
+    """
+    log, m = _learnt("steady_wind_manoeuvre")
+    last = log.iloc[-1]
+    assert last["est_model_scale_rotor_drag"] == pytest.approx(0.696, abs=0.02)
+    assert last["est_model_scale_body_drag"] == pytest.approx(0.997, abs=0.02)
+    assert last["est_model_scale_inflow"] == pytest.approx(0.981, abs=0.02)
+    assert last["est_drag_learnt"] == pytest.approx(15.0, abs=0.011)
+    hover = log[log.t >= 20.5]
+    for c in ("rotor_drag", "body_drag", "inflow"):
+        assert hover[f"est_model_scale_{c}"].nunique() == 1, c  # held once the window has closed
+        assert m[f"model_scale_{c}"] == last[f"est_model_scale_{c}"]
+    assert m["drag_learnt_s"] == last["est_drag_learnt"]
+    log, m = _learnt("steady_wind_random", adapt=True, adapt_drag=True)
+    assert (log["est_drag_learnt"] == 0.0).all()
+    for c in ("rotor_drag", "body_drag", "inflow"):
+        assert (log[f"est_model_scale_{c}"] == 1.0).all(), c
+    assert m["model_scale_thrust"] == pytest.approx(1.025, abs=0.01)
+    assert m["model_scale_power"] == pytest.approx(0.982, abs=0.01)
+    log, _ = _learnt("steady_wind_random")  # no adaptation: no such column
+    assert not any(c.startswith(("est_model_scale", "est_drag_learnt")) for c in log.columns)

@@ -305,7 +305,9 @@ class WindEstimatorParams:
         With ``adapt_drag``: seconds of samples (s, > 0; inf: no end) the drag scales and the
         inflow gain learn from; then they are held, their uncertainty still in the innovations. An
         identification manoeuvre at the start of a flight: the learnt drag then serves the rest of
-        it, in which the wind moves freely.
+        it, in which the wind moves freely. The window closes at the sample nearest its end (a log's
+        steps, the differences of its clock, do not add up to it exactly; a flight and its log end
+        it on the same sample).
     adapt_drag_q_factor : float
         With ``adapt_drag``: factor (>= 0) on the identifying filter's wind process noise ``q_wind``
         while it learns the drag (0.01: a nearly steady wind; 0: steady). At the full process noise
@@ -628,7 +630,9 @@ class WindEstimator:
         mo = self.model
         x, P = state.x.copy(), state.P.copy()  # the kernel updates in place
         xs, Ps, drag_time = state.xs, state.Ps, state.drag_time
-        if xs is not None and drag_time < p.adapt_drag_window:
+        # (the window closes at the sample nearest its end: a log's steps, diffs of its clock, do not
+        # sum to it exactly, and a flight and its log must end the window on the same sample)
+        if xs is not None and drag_time + 0.5 * dt < p.adapt_drag_window:
             # the identifying filter: the drag scales and the inflow gain learnt with the wind taken as
             # steady (q_wind x adapt_drag_q_factor), every force sample of no contact used (its wind
             # does not follow the gusts, so a gate would keep most of them out); this filter takes its

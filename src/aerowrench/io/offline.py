@@ -31,6 +31,7 @@ from ..atomic import write_json
 from ..errors import LogError, ParameterError
 from ..observer import Observer, ObserverConfig
 from ..sensors import SensorParams
+from ..sim.schema import MODEL_TERMS
 from ..vehicle import PRESETS, VehicleParams, get_preset
 from .logstats import LogScan, StreamMetrics
 from .ulog import MASS_NORMALISED_TAG
@@ -180,6 +181,31 @@ def vehicle_warnings(log, vehicle: VehicleParams) -> list[str]:
     return out
 
 
+#: Median wind speed (m/s) above which a flight whose drag was never learnt gets a note: the wind's
+#: magnitude then rests on the model's drag (hovering in steady 0-10 m/s of wind, a plant's rotor drag
+#: ×0.7 left the adapted wind 1.08 m/s off, docs/wind.md).
+DRAG_NOTE_WIND = 3.0
+
+
+def adaptation_lines(scale: dict, drag_learnt_s: float, wind_median: float | None,
+                     drag_learning: bool = True) -> list[str]:
+    """What online adaptation learnt, for the ``estimate`` summary: the terms at the log's end (as
+    factors on the model) and, where the drag was learnt on no sample of a windy flight, why the
+    wind's magnitude then rests on the model."""
+    names = {"thrust": "thrust", "power": "power", "rotor_drag": "rotor drag", "body_drag": "body drag",
+             "inflow": "inflow"}
+    terms = ", ".join(f"{names[k]} ×{v:.3f}" for k, v in scale.items())
+    out = [f"  model adapted online (at the end): {terms}"]
+    if drag_learnt_s > 0:
+        out.append(f"    the drag and the inflow term learnt from {drag_learnt_s:.1f} s of manoeuvre")
+    elif wind_median is not None and wind_median > DRAG_NOTE_WIND:
+        why = "no manoeuvre through the air" if drag_learning else "[wind] adapt_drag is off"
+        out.append(f"    the drag was not learnt on this flight ({why}): the wind's magnitude "
+                   f"({wind_median:.1f} m/s median) rests on the model's drag; identify the vehicle from "
+                   "a calm-air flight ('aerowrench identify') or fly a manoeuvre first")
+    return out
+
+
 @dataclass
 class OfflineResult:
     log: pd.DataFrame
@@ -211,6 +237,9 @@ class OfflineResult:
         if m.get("wind_median_speed_m_s") is not None:
             out.append(f"  wind: median {m['wind_median_speed_m_s']:.2f} m/s, max "
                        f"{m['wind_max_speed_m_s']:.2f} m/s")
+        if m.get("model_scale_final") is not None:
+            out += adaptation_lines(m["model_scale_final"], m["drag_learnt_s"],
+                                    m.get("wind_median_speed_m_s"), m.get("adapt_drag", True))
         if m.get("contact_point_median_B") is not None:
             c = m["contact_point_median_B"]
             out.append(f"  contact point (median, body FRD): ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f}) m")
@@ -404,7 +433,10 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
                     if "est_wind_W_x" in est else None)
             cp = (est[["est_contact_point_B_x", "est_contact_point_B_y", "est_contact_point_B_z"]].to_numpy()
                   if "est_contact_point_B_x" in est else None)
-            stats.add(np.asarray(blk.t, dtype=float), Fb, cb, lb, om2, px, wind, cp)
+            scale = (est[[f"est_model_scale_{c}" for c in MODEL_TERMS]].to_numpy()
+                     if "est_model_scale_thrust" in est else None)
+            stats.add(np.asarray(blk.t, dtype=float), Fb, cb, lb, om2, px, wind, cp, scale,
+                      None if scale is None else est["est_drag_learnt"].to_numpy())
             if writer is not None:
                 writer.write(df)
             # copies: a slice of a block would keep the whole block alive
@@ -434,6 +466,8 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
         "warnings": warnings,
     }
     metrics.update(stats.result())
+    if "model_scale_final" in metrics:
+        metrics["adapt_drag"] = bool(obs.wind_estimator.params.adapt_drag)
 
     res = OfflineResult(df, metrics, veh, log_step=step)
     if out_dir is not None:

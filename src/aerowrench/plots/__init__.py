@@ -26,13 +26,14 @@ from aerowrench.plots.figures import (
     save_run_figures,
     write_index,
 )
-from aerowrench.plots.wind import fig_discrimination
+from aerowrench.plots.wind import fig_adaptation, fig_discrimination
 
 __all__ = [
     "FIGURES",
     "detector_counts",
     "enabled_detectors",
     "fig_contact_location",
+    "fig_adaptation",
     "fig_discrimination",
     "fig_detection",
     "fig_path3d",

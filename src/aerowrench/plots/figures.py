@@ -1096,7 +1096,8 @@ def save_run_figures(
     -------
     dict of str to pathlib.Path
         ``{"tracking", "wrench", "detection", "path3d"}`` (and
-        ``"discrimination"`` for runs with wind estimation) to the written files.
+        ``"discrimination"`` for runs with wind estimation, ``"adaptation"`` for those that adapt
+        the model online) to the written files.
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -1104,11 +1105,14 @@ def save_run_figures(
     for name, make in FIGURES.items():
         fig = make(df, title=title, detectors=detectors) if make is fig_detection else make(df, title=title)
         paths[name] = save_figure(fig, out / f"{prefix}{name}.png", dpi=dpi)
-    from .wind import fig_discrimination, has_discrimination
+    from .wind import fig_adaptation, fig_discrimination, has_adaptation, has_discrimination
 
     if has_discrimination(df):
         paths["discrimination"] = save_figure(fig_discrimination(df, title=title),
                                               out / f"{prefix}discrimination.png", dpi=dpi)
+    if has_adaptation(df):
+        paths["adaptation"] = save_figure(fig_adaptation(df, title=title),
+                                          out / f"{prefix}adaptation.png", dpi=dpi)
     return paths
 
 

@@ -1,4 +1,5 @@
-"""Discrimination figure: wind, aerodynamic and contact force, each estimated beside its truth."""
+"""Wind figures: the discrimination (wind, aerodynamic and contact force, each estimated beside its
+truth) and the model's terms learnt online."""
 
 from __future__ import annotations
 
@@ -20,6 +21,7 @@ from .figures import (
     _new_figure,
     _no_data,
     _set_time_limits,
+    _shade,
     _shade_contact,
     _spans,
     _startup_text,
@@ -29,7 +31,15 @@ from .figures import (
     robust_limits,
 )
 
-__all__ = ["fig_discrimination", "has_discrimination"]
+__all__ = ["fig_adaptation", "fig_discrimination", "has_adaptation", "has_discrimination"]
+
+#: the learnt terms (``est_model_scale_*``), their symbols, and the panel each is drawn in
+_TERMS = (("thrust", "g_T (thrust, force balance)", 0, "tab:blue"),
+          ("power", "g_P (power)", 0, "tab:orange"),
+          ("rotor_drag", "s_R (rotor drag)", 1, "tab:green"),
+          ("body_drag", "s_B (body drag)", 1, "tab:purple"),
+          ("inflow", "g_λ (inflow term)", 1, "tab:brown"))
+_LEARNING = {"facecolor": "tab:green", "alpha": 0.12, "edgecolor": "none"}
 
 
 def fig_discrimination(df: pd.DataFrame, title: str | None = None) -> Figure:
@@ -103,3 +113,51 @@ def has_discrimination(df: pd.DataFrame) -> bool:
     """Whether a log carries the wind-estimation columns."""
     return all(f"est_f_contact_W_{c}" in df.columns for c in "xyz") and np.isfinite(
         df[["est_wind_W_x"]].to_numpy()).all()
+
+
+def has_adaptation(df: pd.DataFrame) -> bool:
+    """Whether a log carries the learnt terms of online adaptation (``est_model_scale_*``)."""
+    return all(f"est_model_scale_{c}" in df.columns for c, *_ in _TERMS)
+
+
+def fig_adaptation(df: pd.DataFrame, title: str | None = None) -> Figure:
+    """The aerodynamic model's terms learnt online, as factors on the fitted model (1: as fitted).
+
+    Top: the force-balance gain ``g_T`` and the power gain ``g_P``; bottom: the rotor and body drag
+    scales ``s_R``, ``s_B`` and the inflow term ``g_λ`` (these two equal to ``s_R`` and 1 unless
+    the drag is learnt, ``[wind] adapt_drag``). Shaded green: the samples the drag and the inflow
+    term learnt from (``est_drag_learnt`` rising); grey: contact (true), where the log has it.
+    Needs the ``est_model_scale_*`` columns of a run that adapts (:func:`has_adaptation`).
+    """
+    t = _time(df)
+    contact = _mask(df, "true_contact")
+    spans = _spans(t, contact) if contact is not None else []
+    learnt = df["est_drag_learnt"].to_numpy(float) if "est_drag_learnt" in df.columns else None
+    learning = _spans(t, np.r_[False, np.diff(learnt) > 0]) if learnt is not None else []
+    with matplotlib.rc_context(_RC):
+        fig = _new_figure((9.0, 5.6), title)
+        axes = [fig.add_subplot(2, 1, 1)]
+        axes.append(fig.add_subplot(2, 1, 2, sharex=axes[0]))
+        for ax in axes:
+            _shade_contact(ax, spans)
+            ax.axhline(1.0, color="0.3", linewidth=0.7)
+        _shade(axes[1], learning, _LEARNING, label="drag learning")
+        for comp, label, row, color in _TERMS:
+            if f"est_model_scale_{comp}" not in df.columns:
+                continue
+            axes[row].plot(t, df[f"est_model_scale_{comp}"].to_numpy(float), color=color,
+                           linewidth=1.2, label=label)
+        axes[0].set_ylabel("gain (× model)")
+        axes[0].set_title("force balance and power", loc="left")
+        axes[1].set_ylabel("scale (× model)")
+        axes[1].set_title("drag and inflow" + ("" if learnt is None or learnt[-1] > 0 else
+                                               ": not learnt on this flight (no manoeuvre)"), loc="left")
+        for ax in axes:
+            _set_time_limits(ax, t)
+        _time_axes(axes)
+        fig.align_ylabels(axes)
+        _figure_legend(fig, axes, ncols=4)
+        done = "" if learnt is None else f" Drag learnt from {learnt[-1]:.1f} s of flight."
+        _caption(fig, "Online adaptation: the aerodynamic model's terms as factors on the fitted model "
+                      f"(1: as fitted).{done}")
+    return fig

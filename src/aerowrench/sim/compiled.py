@@ -815,9 +815,10 @@ class _LogColumns:
 _LOG_COLUMNS: dict = {}
 
 
-def _log_columns(n: int, has_power: bool, wind_mode: bool, detectors: tuple) -> _LogColumns:
+def _log_columns(n: int, has_power: bool, wind_mode: bool, detectors: tuple,
+                 adapt: bool = False) -> _LogColumns:
     """The :class:`_LogColumns` of a log (made once per layout, shared by the runs that have it)."""
-    key = (n, has_power, wind_mode, detectors)
+    key = (n, has_power, wind_mode, detectors, adapt)
     lay = _LOG_COLUMNS.get(key)
     if lay is not None:
         return lay
@@ -826,7 +827,7 @@ def _log_columns(n: int, has_power: bool, wind_mode: bool, detectors: tuple) -> 
     from ..kernels import OBS_OUT
     from . import schema
 
-    cols = (schema.columns(n, optional=has_power, localisation=False, wind=wind_mode)
+    cols = (schema.columns(n, optional=has_power, localisation=False, wind=wind_mode, adapt=adapt)
             + [c for d in detectors for c in schema.detector_columns(d)])
     L = _layout(n)
     o_obs = L["obs"].start
@@ -857,6 +858,9 @@ def _log_columns(n: int, has_power: bool, wind_mode: bool, detectors: tuple) -> 
         at(f"est_{base}", o_obs + OBS_OUT[base], X3)
     for base in ("valid", "saturated", "model_valid"):
         bsrc[f"est_{base}"] = o_obs + OBS_OUT[base]
+    if adapt:
+        at("est_model_scale", o_obs + OBS_OUT["model_scale"], schema.MODEL_TERMS)
+        src["est_drag_learnt"] = o_obs + OBS_OUT["drag_learnt"]
     for d in detectors:
         key_ = "contact" if d == "contact" else f"{d}_flag"
         bsrc[f"det_{d}_flag"] = o_obs + OBS_OUT[key_]
@@ -911,7 +915,8 @@ def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     n = vehicle.n_rotors
     has_power = m["has_power"]
     wind_mode = observer.wind_estimator is not None
-    lay = _log_columns(n, has_power, wind_mode, tuple(observer.detector_names))
+    lay = _log_columns(n, has_power, wind_mode, tuple(observer.detector_names),
+                       wind_mode and observer.wind_estimator.adapting)
     O = OUT[b]
     K = O.shape[0]
     OT = O.T

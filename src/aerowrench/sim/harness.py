@@ -226,7 +226,8 @@ def simulate(
     tr0 = plant.observe(F_W[0, 0], F_B[0, 0], P_B, M_B[0, 0], dist.is_contact, M_c[0, 0], **wind_now(0))
     has_power = tr0.power is not None
     cols = (schema.columns(n, optional=has_power, localisation=localise,
-                           wind=observer.wind_estimator is not None)
+                           wind=observer.wind_estimator is not None,
+                           adapt=observer.wind_estimator is not None and observer.wind_estimator.adapting)
             + [c for d in observer.detector_names for c in schema.detector_columns(d)])
     rec = schema.Recorder(cols, K, n)
     phys = [] if cfg.log_physics else None

@@ -351,6 +351,12 @@ def _wind_metrics(log, t, contact, settle, start: float = 0.0) -> dict:
         out["wind_shift_during_contact_m_s"] = float(np.max(np.linalg.norm(w_e[contact] - base, axis=1)))
     else:
         out["wind_shift_during_contact_m_s"] = math.nan
+    if "est_drag_learnt" in log.names:  # online adaptation: the model's terms as learnt at the end
+        from .schema import MODEL_TERMS
+
+        for c in MODEL_TERMS:
+            out[f"model_scale_{c}"] = float(log[f"est_model_scale_{c}"][-1])
+        out["drag_learnt_s"] = float(log["est_drag_learnt"][-1])
     return out
 
 

@@ -26,6 +26,8 @@ import numpy as np
 
 XYZ = ("x", "y", "z")
 WXYZ = ("w", "x", "y", "z")
+#: the components of ``est_model_scale``: the terms online adaptation learns
+MODEL_TERMS = ("thrust", "power", "rotor_drag", "body_drag", "inflow")
 
 #: (base name, components, unit, description). Rotor columns use components ``"rotors"``.
 COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
@@ -94,6 +96,12 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
      "vehicle cannot follow its commands (detectors are off while True)"),
     ("est_model_valid", (), "bool", "the rotor speeds and the estimated airspeed lie where the vehicle's "
      "and the aerodynamic model hold (detectors are off while False)"),
+    ("est_model_scale", MODEL_TERMS, "1", "online adaptation: the aerodynamic model's learnt terms, as "
+     "factors on the model (1: as fitted): thrust gain g_T (force balance), power gain g_P, rotor drag "
+     "s_R, body drag s_B (= s_R unless the drag is learnt), inflow term g_λ (1 unless the drag is learnt)"),
+    ("est_drag_learnt", (), "s", "online adaptation: seconds of samples the drag scales and the inflow "
+     "term have been learnt from (0 without [wind] adapt_drag, or on a flight that has not manoeuvred "
+     "through the air: the model's drag)"),
     ("est_contact_point_B", XYZ, "m", "estimated contact point on the hull, body FRD (particle-filter "
      "mean; NaN while no contact is flagged; localisation runs only)"),
     ("est_contact_point_std_B", XYZ, "m", "standard deviation of the contact point estimate per body axis "
@@ -112,6 +120,9 @@ LOG_INPUTS: frozenset[str] = frozenset({"meas_motor_cmd", "meas_pwm", "meas_thru
 WIND: frozenset[str] = frozenset({"est_wind_W", "est_f_aero_W", "est_m_aero_B", "est_f_contact_W",
                                   "est_m_contact_B"})
 
+#: Columns written only by runs whose wind filter adapts the model online (``[wind] adapt``).
+ADAPT: frozenset[str] = frozenset({"est_model_scale", "est_drag_learnt"})
+
 #: Columns written only by runs with contact localisation (``simulate(..., localiser=...)``).
 LOCALISATION: frozenset[str] = frozenset({"true_contact_point_B", "est_contact_point_B",
                                           "est_contact_point_std_B"})
@@ -127,11 +138,12 @@ def expand(base: str, comps: tuple[str, ...] | str, n_rotors: int) -> list[str]:
 
 
 def columns(n_rotors: int, prefixes: tuple[str, ...] | None = None, optional: bool = False,
-            localisation: bool = False, wind: bool = False) -> list[str]:
+            localisation: bool = False, wind: bool = False, adapt: bool = False) -> list[str]:
     """All fixed column names for a vehicle with ``n_rotors`` rotors (detector columns excluded).
 
     ``optional``: include the :data:`OPTIONAL` ones (rotor power), which a run has only when
-    its plant models power. ``localisation``: include the :data:`LOCALISATION` ones.
+    its plant models power. ``localisation``: include the :data:`LOCALISATION` ones. ``wind``,
+    ``adapt``: the :data:`WIND` ones, and of those with online adaptation the :data:`ADAPT` ones.
     """
     out: list[str] = []
     for base, comps, _, _ in COLUMNS:
@@ -142,6 +154,8 @@ def columns(n_rotors: int, prefixes: tuple[str, ...] | None = None, optional: bo
         if base in LOCALISATION and not localisation:
             continue
         if base in WIND and not wind:
+            continue
+        if base in ADAPT and not (wind and adapt):
             continue
         if prefixes is None or base == "t" or base.startswith(prefixes):
             out += expand(base, comps, n_rotors)
