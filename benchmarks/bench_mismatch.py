@@ -43,7 +43,9 @@ Prints a table, then the 1 N contact sweep's runs behind its tails (contacts fla
 0.1 s, releases over 1 s, latched runs) by seed and contact: one is flown again by ``aerowrench run``
 of a copy of ``mismatch_contact_1n`` with the case's ``[mismatch]`` (and, with ``--adapt``,
 ``[wind_estimation] adapt = true``), ``--seed S``. ``--json`` also writes every figure (with the
-per-case sweep summaries' user figures and run counts, and those runs).
+per-case sweep summaries' user figures and run counts, and those runs). With ``--adapt`` a third
+table gives the drag and inflow terms the circle taught the model (``est_model_scale_*`` at the end
+of both manoeuvre flights, median and p10-p90 over the runs) beside the plant's factors.
 """
 
 from __future__ import annotations
@@ -163,7 +165,49 @@ def case_figures(parts: dict) -> dict:
         "contact_sweep_wind_speed_rmse_m_s": cont["wind_speed_rmse_m_s"]["pooled"],
         # the runs behind the tails, by seed: contacts flagged late, releases over 1 s, latched runs
         "contact_sweep_outliers": outliers(cont_runs),
+        # what the circle taught the model (with --adapt): the terms at the flight's end
+        "manoeuvre_learnt": learnt_terms(man_runs),
+        "turbulent_manoeuvre_learnt": learnt_terms(tman_runs),
     }
+
+
+#: the drag and inflow terms the identifier learns, and the [mismatch] field of the plant's factor
+LEARNT = (("rotor_drag", "rotor_drag_scale"), ("body_drag", "body_drag_scale"), ("inflow", "inflow_scale"))
+
+
+def learnt_terms(runs: list[dict]) -> dict | None:
+    """Median, p10 and p90 over ``runs`` of each learnt term at the end of the flight
+    (``model_scale_*``, factors on the model), and the median seconds learnt from; None where the
+    runs did not adapt."""
+    if not runs or "model_scale_rotor_drag" not in runs[0]["metrics"]:
+        return None
+    out = {}
+    for term, _ in LEARNT:
+        v = np.array([r["metrics"][f"model_scale_{term}"] for r in runs], dtype=float)
+        out[term] = [float(np.median(v)), float(np.percentile(v, 10)), float(np.percentile(v, 90))]
+    out["learnt_s"] = float(np.median([r["metrics"]["drag_learnt_s"] for r in runs]))
+    return out
+
+
+def format_learnt(rows: list[tuple[str, dict]], cases) -> str:
+    """The terms learnt on the circle beside the plant's factors (steady wind; in turbulence)."""
+    head = ("case", *(f"{t.replace('_', ' ')}: plant; learnt, steady wind / turbulence" for t, _ in LEARNT),
+            "s learnt (steady / turb.)")
+    out = ["terms learnt on the circle (median [p10, p90] over the runs; factors on the model):",
+           " | ".join(head), " | ".join("---" for _ in head)]
+    for (name, f), (_, mm) in zip(rows, cases, strict=True):
+        a, b = f["manoeuvre_learnt"], f["turbulent_manoeuvre_learnt"]
+        if a is None or b is None:
+            return ""
+        cells = [name]
+        for term, field in LEARNT:
+            m, lo, hi = a[term]
+            mt, lot, hit = b[term]
+            cells.append(f"{mm.get(field, 1.0):g}; {m:.2f} [{lo:.2f}, {hi:.2f}] / "
+                         f"{mt:.2f} [{lot:.2f}, {hit:.2f}]")
+        cells.append(f"{a['learnt_s']:.1f} / {b['learnt_s']:.1f}")
+        out.append(" | ".join(cells))
+    return "\n".join(out)
 
 
 def outliers(runs: list[dict], late_s: float = WINDOW_S, slow_s: float = 1.0) -> dict:
@@ -289,6 +333,9 @@ def main(argv=None) -> None:
           f"{wall:.0f} s wall)")
     print(format_table(rows))
     print(format_outliers(rows))
+    learnt = format_learnt(rows, cases)
+    if learnt:
+        print(learnt)
     if a.json:
         per_case = dict(zip(PARTS, counts, strict=True))
         drag = "every part" if a.adapt_drag_all else (", ".join(MANOEUVRES) if a.adapt else "none")
