@@ -272,6 +272,10 @@ def _observer_from_args(args):
         if args.aero_model is None and cfg.wind is None:
             raise ParameterError("--wind-method", "needs --aero-model (or a [wind] section in --observer)")
         ch.setdefault("wind", {})["method"] = args.wind_method
+    if args.adapt is not None:
+        if args.aero_model is None and cfg.wind is None:
+            raise ParameterError("--adapt", "needs --aero-model (or a [wind] section in --observer)")
+        ch.setdefault("wind", {}).update(adapt=True, adapt_drag=args.adapt == "drag")
     if args.hull is not None:
         ch["localisation"] = {"hull": args.hull}
     return cfg.updated(**ch) if ch else cfg
@@ -301,6 +305,10 @@ def add_observer_options(p) -> None:
                    help="aerodynamic model (.aero.npz from fit-aero, or a preset's shipped one): wind "
                         "estimation and the aerodynamic/contact split")
     g.add_argument("--wind-method", choices=WIND_METHODS, default=None)
+    g.add_argument("--adapt", choices=("gains", "drag"), default=None,
+                   help="adapt the aerodynamic model online: its thrust and power gains, or those and "
+                        "its drag and inflow term, learnt where the vehicle manoeuvres ([wind] adapt, "
+                        "adapt_drag; the learnt terms go to the log and the summary)")
     g.add_argument("--hull", default=None, metavar="HULL",
                    help="localise contacts on a hull: vehicle, vehicle+guards or a JSON file of points")
 

@@ -58,3 +58,29 @@ def test_adaptation_lines():
     assert "rotor drag ×0.700" in lines[0] and "learnt from 15.0 s" in lines[1]
     assert len(adaptation_lines(scale, 0.0, DRAG_NOTE_WIND - 0.5)) == 1
     assert "adapt_drag is off" in adaptation_lines(scale, 0.0, 6.0, drag_learning=False)[1]
+
+
+def test_estimate_adapt_option(tmp_path):
+    """``estimate --adapt drag`` on a manoeuvre log: the learnt terms in the output log and the summary;
+    without a wind model, ``--adapt`` is refused naming the option, status 2, nothing written."""
+    import json
+    import subprocess
+    import sys
+
+    import pandas as pd
+
+    sc = load_scenario(find_scenario("steady_wind_manoeuvre"))
+    run_scenario(sc, tmp_path / "run", figures=False, seed=1002)
+    cmd = [sys.executable, "-m", "aerowrench.cli", "estimate", str(tmp_path / "run" / "log.parquet"),
+           "--vehicle", "seed", "--no-figures"]
+    r = subprocess.run(cmd + ["--aero-model", "seed", "--adapt", "drag", "--out", str(tmp_path / "e")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    assert "model adapted online" in r.stdout and "learnt from 15.0 s of manoeuvre" in r.stdout
+    log = pd.read_parquet(tmp_path / "e" / "estimate.parquet")
+    assert log["est_drag_learnt"].iloc[-1] == pytest.approx(15.0, abs=0.011)
+    assert json.loads((tmp_path / "e" / "metrics.json").read_text())["adapt_drag"] is True
+    r = subprocess.run(cmd + ["--adapt", "gains", "--out", str(tmp_path / "f")], capture_output=True,
+                       text=True)
+    assert r.returncode == 2 and r.stderr.startswith("aerowrench: error: --adapt: needs --aero-model")
+    assert not (tmp_path / "f").exists()
