@@ -151,7 +151,7 @@ def fig_adaptation(df: pd.DataFrame, title: str | None = None) -> Figure:
         axes[0].set_title("force balance and power", loc="left")
         axes[1].set_ylabel("scale (× model)")
         axes[1].set_title("drag and inflow" + ("" if learnt is None or learnt[-1] > 0 else
-                                               ": not learnt on this flight (no manoeuvre)"), loc="left")
+                                               ": not learnt on this flight"), loc="left")
         for ax in axes:
             _set_time_limits(ax, t)
         _time_axes(axes)
