@@ -1887,14 +1887,15 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     # torque both dropped; or the contact's torque, clear of the model's error,
                     # dropped by release_torque_drop and the contact estimate fell to
                     # release_torque_force_keep of the contact's (a gust keeps the force from the
-                    # full drop). Either with no rotor at a limit over the window (its transients
-                    # move the torque estimate while a contact lasts)
+                    # full drop). Either with no rotor at a limit over the window's later half (its
+                    # transients move the torque estimate while a contact lasts; a contact that
+                    # saturates a rotor does so until it ends, so the earlier half may be at a limit)
                     gust_hid = c2h > fp[48] and d2h <= fp[49] * c2h and cm2 > fp[61] and dm2 <= fp[49] * cm2
                     torque_led = c2 > fp[48] and n2 <= fp[67] * c2 and cm2 > fp[62] and dm2 <= fp[66] * cm2
                     if gust_hid or torque_led:
                         release = True
-                        for j in range(M):
-                            if HIST[j, 13] > 0.5:
+                        for j in range(M - M // 2, M):  # the window's later half
+                            if HIST[(head + j) % M, 13] > 0.5:
                                 release = False
                                 break
                 if release:

@@ -1035,10 +1035,11 @@ class Observer:
         ``release_torque_veto``, stayed (a gust moved the force). In turbulence a vertical gust (the
         inflow) moves the vertical aerodynamic force by up to a newton within a second, and may hide
         the drop: then the horizontal force and the torque having both dropped so, with no rotor at
-        a limit over the window (its transients move the torque estimate while a contact lasts),
-        release too; and so does a torque above ``release_torque_veto`` that dropped by
-        ``release_torque_drop`` while the contact estimate fell to ``release_torque_force_keep`` of
-        the contact's (a gust kept the force from the full drop)."""
+        a limit over the window's later half (its transients move the torque estimate while a
+        contact lasts; a contact that saturates a rotor does so until it ends, so the earlier half
+        may be at a limit), release too; and so does a torque above ``release_torque_veto`` that
+        dropped by ``release_torque_drop`` while the contact estimate fell to
+        ``release_torque_force_keep`` of the contact's (a gust kept the force from the full drop)."""
         n = self._release_n
         history = (history + (sample,))[-(n + 1):]
         if flagged_run <= n:  # flagged throughout the window (n + 1 samples), not a flicker
@@ -1057,18 +1058,20 @@ class Observer:
             cm2 = float(cm_old @ cm_old)
             dm = m_ext - m_old + cm_old
             return history, not (cm2 > self._release_veto2 and float(dm @ dm) > self._release_keep2 * cm2)
+        # (a rotor at a limit in the window's later half vetoes the torque's tests below)
+        late_sat = any(h[4] for h in history[len(history) - len(history) // 2:])
         if (dropped(f_ext[:2], f_old[:2], c_old[:2], self._release_floor2)
                 and dropped(m_ext, m_old, cm_old, self._release_floor_m2)
-                and not any(h[4] for h in history)):
+                and not late_sat):
             return history, True
         # the contact's torque, clear of the model's error, dropped by release_torque_drop and the
         # contact estimate fell to release_torque_force_keep (a gust keeps the force from the full
-        # drop), no rotor at a limit
+        # drop), no rotor at a limit in the window's later half
         cm2, dm = float(cm_old @ cm_old), m_ext - m_old + cm_old
         return history, (c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_torque_fkeep2 * c2
                          and cm2 > self._release_veto2
                          and float(dm @ dm) <= self._release_torque_keep2 * cm2
-                         and not any(h[4] for h in history))
+                         and not late_sat)
 
     def _stuck(self, meas: Measurement, t: float, ok: dict, repeat: dict) -> dict:
         """The stuck-sensor test: an accelerometer or gyro whose reading has been exactly the same,

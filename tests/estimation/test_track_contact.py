@@ -125,7 +125,10 @@ def test_the_end_of_a_known_contact_is_not_learnt_as_wind():
     gate. Without the onset confirmation the tracked wind takes 2.4 m/s of it within 0.2 s, the
     contact estimate stays at 0.9 N and a phantom latches: released after 3.98 s (measured). With it,
     its lower level (11.3) holds such samples out while the contact is known, and the flag drops
-    0.24 s after the contact ends (measured). (On seed 2024 of the model's own plant, the case this
+    0.24 s after the contact ends (measured). The torque-led release sees this end too, now that the
+    rotors at their limits during the contact do not veto it (only a limit in the window's later half
+    does): without the onset confirmation 0.25 s; the 3.98 s and the latch come back with the
+    torque-led test off as well. (On seed 2024 of the model's own plant, the case this
     was found on, the third contact now releases in 0.32 s either way: the hubs' velocities in the
     model's torque changed it.)"""
     def second_release(**wind):
@@ -139,4 +142,6 @@ def test_the_end_of_a_known_contact_is_not_learnt_as_wind():
     rel, latched = second_release()
     assert rel == pytest.approx(0.24, abs=0.05) and not latched
     rel, latched = second_release(onset_confirm=0)
+    assert rel == pytest.approx(0.25, abs=0.05) and not latched
+    rel, latched = second_release(onset_confirm=0, release_torque_drop=0.0)
     assert rel > 3.5 and latched
