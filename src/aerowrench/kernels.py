@@ -1891,7 +1891,11 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     # transients move the torque estimate while a contact lasts; a contact that
                     # saturates a rotor does so until it ends, so the earlier half may be at a limit)
                     gust_hid = c2h > fp[48] and d2h <= fp[49] * c2h and cm2 > fp[61] and dm2 <= fp[49] * cm2
-                    torque_led = c2 > fp[48] and n2 <= fp[67] * c2 and cm2 > fp[62] and dm2 <= fp[66] * cm2
+                    # (the torque's drop on the external torque, or on the contact torque estimate
+                    # itself: the model's torque moves with the rotor speeds as a saturation ends)
+                    nm2 = S[3] * S[3] + S[4] * S[4] + S[5] * S[5]
+                    torque_led = (c2 > fp[48] and n2 <= fp[67] * c2 and cm2 > fp[62]
+                                  and (dm2 <= fp[66] * cm2 or nm2 <= fp[66] * cm2))
                     if gust_hid or torque_led:
                         release = True
                         for j in range(M - M // 2, M):  # the window's later half

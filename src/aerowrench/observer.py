@@ -1057,7 +1057,9 @@ class Observer:
                 c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_keep2 * c2):
             cm2 = float(cm_old @ cm_old)
             dm = m_ext - m_old + cm_old
-            return history, not (cm2 > self._release_veto2 and float(dm @ dm) > self._release_keep2 * cm2)
+            if not (cm2 > self._release_veto2 and float(dm @ dm) > self._release_keep2 * cm2):
+                return history, True
+            # the contact's torque stayed (a gust moved the force): only the tests below may release
         # (a rotor at a limit in the window's later half vetoes the torque's tests below)
         late_sat = any(h[4] for h in history[len(history) - len(history) // 2:])
         if (dropped(f_ext[:2], f_old[:2], c_old[:2], self._release_floor2)
@@ -1067,10 +1069,13 @@ class Observer:
         # the contact's torque, clear of the model's error, dropped by release_torque_drop and the
         # contact estimate fell to release_torque_force_keep (a gust keeps the force from the full
         # drop), no rotor at a limit in the window's later half
-        cm2, dm = float(cm_old @ cm_old), m_ext - m_old + cm_old
+        # (the torque's drop on the external torque, or on the contact torque estimate itself: the
+        # model's torque moves with the rotor speeds as a saturation ends)
+        cm2, dm, m_c = float(cm_old @ cm_old), m_ext - m_old + cm_old, sample[3]
+        keep = self._release_torque_keep2 * cm2
         return history, (c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_torque_fkeep2 * c2
                          and cm2 > self._release_veto2
-                         and float(dm @ dm) <= self._release_torque_keep2 * cm2
+                         and (float(dm @ dm) <= keep or float(m_c @ m_c) <= keep)
                          and not late_sat)
 
     def _stuck(self, meas: Measurement, t: float, ok: dict, repeat: dict) -> dict:

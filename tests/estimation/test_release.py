@@ -86,8 +86,8 @@ def test_a_torque_drop_releases_when_a_gust_keeps_the_force_up():
 
 
 @pytest.mark.parametrize(("label", "seed", "mismatch", "releases", "before"), [
-    ("inflow ×1.3", 1002, {"inflow_scale": 1.3}, [0.13, 0.28, 0.14], "latched from 15 to 24.1 s"),
-    ("body drag ×2", 2024, {"body_drag_scale": 2.0}, [0.16, 0.20, 0.37], "2.71 s"),
+    ("inflow ×1.3", 1002, {"inflow_scale": 1.3}, [0.13, 0.28, 0.13], "latched from 15 to 24.1 s"),
+    ("body drag ×2", 2024, {"body_drag_scale": 2.0}, [0.16, 0.12, 0.31], "2.71 s"),
 ])
 def test_a_contact_that_saturated_a_rotor_is_released_on_its_torque(label, seed, mismatch, releases, before):
     """``mismatch_contact_1n`` adapting, on a plant that is not the model: an off-centre 1 N contact
@@ -95,7 +95,10 @@ def test_a_contact_that_saturated_a_rotor_is_released_on_its_torque(label, seed,
     wind's error (a vertical gust during the held contact, or the wind tracked against a model off
     by ×2) keeps the force from dropping by half. Its torque drops clean: the torque tests release,
     now that only a rotor at a limit in the window's later half (after the drop) vetoes them, not
-    the saturation of the contact itself within the window. Measured releases as listed, before:
+    the saturation of the contact itself within the window, and that the torque-led test also
+    reads the drop on the contact torque estimate (as the rotors leave their limit the model's
+    torque moves with their speeds, which hides the drop of the external torque). Measured
+    releases as listed, before:
     ``before`` (the second contact of seed 1002, the third of 2024); no false stretch, nothing
     latched. Tolerance 0.05 s."""
     m = run_with_wind("mismatch_contact_1n", seed, mismatch=mismatch, adapt=True).metrics

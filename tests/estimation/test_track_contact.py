@@ -57,9 +57,10 @@ def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     """Run seed 1005 (11-13 m/s, adapting): during the first 1 N contact (8-10 s) the turbulence moves
     the wind by about 2.5 m/s; held, the wind was 4.6 m/s off at the contact's end, the contact
     estimate turned into a phantom and the flag stayed up 2.63 s after it (latched). Tracked, the
-    three contacts release in 0.18, 0.25, 0.43 s, nothing latches, the contact force RMSE goes from
-    0.65 to 0.38 N and the wind RMSE from 1.35 to 0.73 m/s (measured; before the hubs' velocities
-    were in the model's torque 0.24, 0.25, 0.46 s, 0.81 -> 0.44 N, 1.55 -> 0.82 m/s)."""
+    three contacts release in 0.18, 0.16, 0.26 s, nothing latches, the contact force RMSE goes from
+    0.65 to 0.38 N and the wind RMSE from 1.31 to 0.70 m/s (measured; 0.18, 0.25, 0.43 s before the
+    torque-led release also looked at the contact torque estimate; before the hubs' velocities were
+    in the model's torque 0.24, 0.25, 0.46 s, 0.81 -> 0.44 N, 1.55 -> 0.82 m/s)."""
     res = _run(1005, compiled=False, track_during_contact=True)
     # the compiled chain runs the same rule: the same log to 1e-9
     fast = _run(1005, compiled=True, track_during_contact=True)
@@ -68,14 +69,14 @@ def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     np.testing.assert_allclose(fast.log[cols].to_numpy(float), res.log[cols].to_numpy(float),
                                rtol=0, atol=1e-9)
     m = res.metrics
-    assert m["contact_release_times_s"] == pytest.approx([0.18, 0.25, 0.43], abs=0.05)
+    assert m["contact_release_times_s"] == pytest.approx([0.18, 0.16, 0.26], abs=0.05)
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0
     assert m["contact_force_rmse_N"] == pytest.approx(0.38, abs=0.05)
-    assert m["wind_rmse_m_s"] == pytest.approx(0.73, abs=0.1)
+    assert m["wind_rmse_m_s"] == pytest.approx(0.70, abs=0.1)
     off = _run(1005, compiled=False, track_during_contact=False).metrics  # the wind held
     assert off["contact_latched"] and off["contact_release_times_s"][0] == pytest.approx(2.63, abs=0.05)
     assert off["contact_force_rmse_N"] == pytest.approx(0.65, abs=0.05)
-    assert off["wind_rmse_m_s"] == pytest.approx(1.35, abs=0.1)
+    assert off["wind_rmse_m_s"] == pytest.approx(1.31, abs=0.1)
 
 
 @pytest.mark.parametrize(("field", "value"), [("contact_hold_tau", 0.0), ("contact_hold_tau", -1.0),
