@@ -1333,8 +1333,8 @@ OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 1
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
            "chi2_stat": 26, "chi2_flag": 27, "nis_stat": 28, "nis_flag": 29, "power_stat": 30,
            "power_flag": 31, "saturated": 32, "model_valid": 33, "f_contact_B": 34, "dt": 37,
-           "model_scale": 38, "drag_learnt": 43}
-OBS_OUT_SIZE = 44
+           "model_scale": 38, "drag_learnt": 43, "model_scale_std": 44}
+OBS_OUT_SIZE = 49
 
 
 @nb.njit(cache=True)
@@ -1969,16 +1969,22 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         out[35, k] = r01 * S[0] + r11 * S[1] + r21 * S[2]
         out[36, k] = r02 * S[0] + r12 * S[1] + r22 * S[2]
         out[37, k] = dt
-        # the model's learnt terms (online adaptation): g_T, g_P, s_R, s_B, g_λ; 1 where not learnt
+        # the model's learnt terms (online adaptation): g_T, g_P, s_R, s_B, g_λ (1 where not learnt)
+        # and the 1-sigma of their logarithms (0 where not learnt)
         for i in range(5):
             out[38 + i, k] = 1.0
+            out[44 + i, k] = 0.0
         if nxm >= 7:
-            out[38, k] = math.exp(WXm[3])
-            out[39, k] = math.exp(WXm[4])
-            out[40, k] = math.exp(WXm[5])
-            out[41, k] = math.exp(WXm[7]) if nxm >= 9 else out[40, k]
+            for i in range(3):
+                out[38 + i, k] = math.exp(WXm[3 + i])
+                out[44 + i, k] = math.sqrt(max(WPm[3 + i, 3 + i], 0.0))
+            out[41, k] = out[40, k]
+            out[47, k] = out[46, k]
             if nxm >= 9:
+                out[41, k] = math.exp(WXm[7])
                 out[42, k] = math.exp(WXm[8])
+                out[47, k] = math.sqrt(max(WPm[7, 7], 0.0))
+                out[48, k] = math.sqrt(max(WPm[8, 8], 0.0))
         out[43, k] = S[_S_DRAG_TIME]
         # carried to the next sample
         if in_domain:  # outside it, what the detectors said last holds for the wind filter

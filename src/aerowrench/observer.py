@@ -421,6 +421,8 @@ class Estimate:
         (g_T, g_P, s_R, s_B, g_λ; dimensionless, 1: as fitted)
     drag_learnt_s : float or None, with online adaptation: s of samples the drag and the inflow term
         have been learnt from (0 unless ``adapt_drag``)
+    model_scale_std : (5,) or None, with online adaptation: the 1-sigma of the logarithms of
+        ``model_scale`` (their relative uncertainty; a prior's where nothing was learnt)
     """
 
     t: float
@@ -442,6 +444,7 @@ class Estimate:
     model_valid: bool = True
     model_scale: np.ndarray | None = None
     drag_learnt_s: float | None = None
+    model_scale_std: np.ndarray | None = None
 
     def values(self) -> dict[str, object]:
         """Schema base name → value (vectors as arrays): what a recorder writes."""
@@ -452,7 +455,8 @@ class Estimate:
             out.update(est_wind_W=self.wind_W, est_f_aero_W=self.f_aero_W, est_m_aero_B=self.m_aero_B,
                        est_f_contact_W=self.f_contact_W, est_m_contact_B=self.m_contact_B)
         if self.model_scale is not None:
-            out.update(est_model_scale=self.model_scale, est_drag_learnt=self.drag_learnt_s)
+            out.update(est_model_scale=self.model_scale, est_drag_learnt=self.drag_learnt_s,
+                       est_model_scale_std=self.model_scale_std)
         if self.contact_point_B is not None:
             out.update(est_contact_point_B=self.contact_point_B,
                        est_contact_point_std_B=self.contact_point_std_B)
@@ -528,14 +532,17 @@ class ObserverState(NamedTuple):
     onset_n: int = 0
 
 
-def model_scale(x) -> np.ndarray:
-    """The model's learnt terms (g_T, g_P, s_R, s_B, g_λ) (5,) from the wind filter's state ``x``
-    (7,) or (9,) (:class:`~aerowrench.estimation.wind.WindState`; the logarithms of the terms at 3-5
-    and 7-8): s_B is s_R and g_λ is 1 where the drag is not learnt."""
-    x = np.asarray(x, dtype=float)
+def model_scale(x, P) -> tuple[np.ndarray, np.ndarray]:
+    """The model's learnt terms (g_T, g_P, s_R, s_B, g_λ) (5,) and the 1-sigma of their logarithms
+    (5,) (their relative uncertainty) from the wind filter's state ``x`` (7,) or (9,) and its
+    covariance ``P`` (:class:`~aerowrench.estimation.wind.WindState`; the logarithms of the terms
+    at 3-5 and 7-8): s_B is s_R and g_λ is 1 (its sigma 0) where the drag is not learnt."""
+    x, d = np.asarray(x, dtype=float), np.sqrt(np.maximum(np.diag(np.asarray(P, dtype=float)), 0.0))
     sR = math.exp(x[5])
-    return np.array([math.exp(x[3]), math.exp(x[4]), sR, math.exp(x[7]) if x.size >= 9 else sR,
-                     math.exp(x[8]) if x.size >= 9 else 1.0])
+    full = x.size >= 9
+    scale = np.array([math.exp(x[3]), math.exp(x[4]), sR, math.exp(x[7]) if full else sR,
+                      math.exp(x[8]) if full else 1.0])
+    return scale, np.array([d[3], d[4], d[5], d[7] if full else d[5], d[8] if full else 0.0])
 
 
 # ------------------------------------------------------------------------------------- detection
@@ -1008,13 +1015,14 @@ class Observer:
         self.coasted_samples += coasting
         self.saturated_samples += saturated
         self.model_invalid_samples += not model_valid
-        scale = learnt = None
+        scale = scale_std = learnt = None
         if we is not None and we.adapting:
-            scale, learnt = model_scale(wind_state.x), wind_state.drag_time
+            (scale, scale_std), learnt = model_scale(wind_state.x, wind_state.P), wind_state.drag_time
         return Estimate(t, f_ext, m_ext, wind_W,
                         None if we is None else aero[0], None if we is None else aero[1],
                         f_c, m_c, dets, contact, c_pt, c_std, valid, coasting,
-                        tuple(ch for ch, g in ok.items() if not g), saturated, model_valid, scale, learnt)
+                        tuple(ch for ch, g in ok.items() if not g), saturated, model_valid, scale, learnt,
+                        scale_std)
 
     def _wind_p_reset(self, P):
         """The wind filter's covariance with the wind's uncertainty reset to ``sigma_p0`` (the learnt
@@ -1322,6 +1330,7 @@ class Observer:
             res[f"est_{base}"] = out[OBS_OUT[base]] > 0.5
         for j, c in enumerate(MODEL_TERMS):
             res[f"est_model_scale_{c}"] = out[OBS_OUT["model_scale"] + j]
+            res[f"est_model_scale_std_{c}"] = out[OBS_OUT["model_scale_std"] + j]
         res["est_drag_learnt"] = out[OBS_OUT["drag_learnt"]]
         contact = out[OBS_OUT["contact"]] > 0.5
         thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate,

@@ -56,8 +56,11 @@ def test_the_log_says_what_the_model_learnt_and_from_how_much_flight():
     of wind. Measured: after the circle ``s_R`` 0.696 (the plant's 0.7), ``s_B`` 0.997, ``g_λ``
     0.981, learnt from 15.0 s of samples (the window, from 1.5 s on), held through the hover;
     hovering from the start nothing of the drag is learnt: 0 s, ``s_R`` = ``s_B`` = ``g_λ`` = 1
-    exactly, while the gains take the force (``g_T`` 1.025, ``g_P`` 0.982). Tolerances 0.02 on the
-    scales, one sample on the time; the metrics are the log's last row.
+    exactly, while the gains take the force (``g_T`` 1.025, ``g_P`` 0.982). Their 1-sigma
+    (``est_model_scale_std_*``, of the logarithms): after the circle 0.063 on ``s_R``, 0.150 on
+    ``s_B`` (part of the way), 0.018 on ``g_λ``; hovering, the priors' 0.3 on all three. Tolerances
+    0.02 on the scales, one sample on the time, 0.02 on the sigmas after the circle; the metrics are
+    the log's last row.
     """
     log, m = _learnt("steady_wind_manoeuvre")
     last = log.iloc[-1]
@@ -70,10 +73,14 @@ def test_the_log_says_what_the_model_learnt_and_from_how_much_flight():
         assert hover[f"est_model_scale_{c}"].nunique() == 1, c  # held once the window has closed
         assert m[f"model_scale_{c}"] == last[f"est_model_scale_{c}"]
     assert m["drag_learnt_s"] == last["est_drag_learnt"]
+    assert m["model_scale_std_rotor_drag"] == pytest.approx(0.063, abs=0.02)
+    assert m["model_scale_std_body_drag"] == pytest.approx(0.150, abs=0.02)
+    assert m["model_scale_std_inflow"] == pytest.approx(0.018, abs=0.02)
     log, m = _learnt("steady_wind_random", adapt=True, adapt_drag=True)
     assert (log["est_drag_learnt"] == 0.0).all()
     for c in ("rotor_drag", "body_drag", "inflow"):
         assert (log[f"est_model_scale_{c}"] == 1.0).all(), c
+        assert m[f"model_scale_std_{c}"] == pytest.approx(0.3, abs=1e-3), c  # the prior's
     assert m["model_scale_thrust"] == pytest.approx(1.025, abs=0.01)
     assert m["model_scale_power"] == pytest.approx(0.982, abs=0.01)
     log, _ = _learnt("steady_wind_random")  # no adaptation: no such column

@@ -29,14 +29,17 @@ def test_a_log_estimated_with_adaptation_says_what_was_learnt(tmp_path):
     drag was learnt from, and the adaptation figure is written."""
     on, off = _estimate(tmp_path, "steady_wind_manoeuvre")
     cols = [c for c in on.columns if c.startswith(("est_model_scale_", "est_drag_learnt"))]
-    assert len(cols) == 6
+    assert len(cols) == 11  # five terms, their five sigmas, the learning time
     for c in cols:
         np.testing.assert_allclose(off.log[c].to_numpy(), on[c].to_numpy(), rtol=0, atol=1e-9, err_msg=c)
     m = off.metrics
     assert m["model_scale_final"]["rotor_drag"] == pytest.approx(on["est_model_scale_rotor_drag"].iloc[-1])
     assert m["drag_learnt_s"] == pytest.approx(15.0, abs=0.011)
+    assert m["model_scale_std_final"]["rotor_drag"] == pytest.approx(
+        on["est_model_scale_std_rotor_drag"].iloc[-1])
     text = "\n".join(off.summary_lines())
     assert "rotor drag ×0.6" in text and "learnt from 15.0 s of manoeuvre" in text
+    assert "1-sigma" in text and " %" in text
     assert off.files["adaptation"].is_file()
 
 
@@ -56,6 +59,9 @@ def test_adaptation_lines():
     scale = {"thrust": 1.0, "power": 0.99, "rotor_drag": 0.7, "body_drag": 1.2, "inflow": 1.0}
     lines = adaptation_lines(scale, 15.0, 6.0)
     assert "rotor drag ×0.700" in lines[0] and "learnt from 15.0 s" in lines[1]
+    std = {"thrust": 0.004, "power": 0.003, "rotor_drag": 0.063, "body_drag": 0.3, "inflow": 0.0}
+    assert "rotor drag ×0.700 ±6 %, body drag ×1.200 ±30 %, inflow ×1.000" in adaptation_lines(
+        scale, 15.0, 6.0, std=std)[0]
     assert len(adaptation_lines(scale, 0.0, DRAG_NOTE_WIND - 0.5)) == 1
     assert "adapt_drag is off" in adaptation_lines(scale, 0.0, 6.0, drag_learning=False)[1]
 

@@ -222,7 +222,7 @@ class StreamMetrics:
         self.cp_n = 0
         self._cp = Thinned(cap)
         self.has_wind = self.has_cp = self.has_px4 = False
-        self.model_scale, self.drag_learnt = None, 0.0
+        self.model_scale, self.drag_learnt, self.model_scale_std = None, 0.0, None
         self.px_use_n = self.px_agree_n = 0
         self._prev: dict = {}
         self._tail: dict[str, np.ndarray] | None = None
@@ -243,17 +243,19 @@ class StreamMetrics:
         return np.flatnonzero(flag != prev)
 
     def add(self, t, f_ext_W, contact, landed, omega2, px4=None, wind_speed=None,
-            contact_point_B=None, model_scale=None, drag_learnt=None) -> None:
+            contact_point_B=None, model_scale=None, drag_learnt=None, model_scale_std=None) -> None:
         """One block of estimates: ``t`` (N,) s, ``f_ext_W`` (N, 3) N, flags ``contact`` / ``landed``
         (N,), Σϖ² ``omega2`` (N,), PX4's landed flag (N,) (1/0/NaN) or None, the wind speed (N,) m/s
         or None, the contact point (N, 3) m body FRD or None, the model's learnt terms (N, 5)
-        (``est_model_scale_*``) and the drag's learning time (N,) s or None (online adaptation)."""
+        (``est_model_scale_*``), the drag's learning time (N,) s and the terms' 1-sigma (N, 5)
+        (``est_model_scale_std_*``) or None (online adaptation)."""
         t = np.asarray(t, dtype=float)
         if len(t) == 0:
             return
         if model_scale is not None:  # the terms as learnt at the end of the log (so far)
             self.model_scale = np.asarray(model_scale, dtype=float)[-1].tolist()
             self.drag_learnt = float(np.asarray(drag_learnt, dtype=float)[-1])
+            self.model_scale_std = np.asarray(model_scale_std, dtype=float)[-1].tolist()
         F = np.asarray(f_ext_W, dtype=float)
         contact = np.asarray(contact, bool)
         landed = np.asarray(landed, bool)
@@ -352,6 +354,7 @@ class StreamMetrics:
             from ..sim.schema import MODEL_TERMS
 
             m["model_scale_final"] = dict(zip(MODEL_TERMS, self.model_scale, strict=True))
+            m["model_scale_std_final"] = dict(zip(MODEL_TERMS, self.model_scale_std, strict=True))
             m["drag_learnt_s"] = self.drag_learnt
         if self.has_cp:
             m["contact_point_samples"] = self.cp_n

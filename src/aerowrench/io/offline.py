@@ -188,14 +188,21 @@ DRAG_NOTE_WIND = 3.0
 
 
 def adaptation_lines(scale: dict, drag_learnt_s: float, wind_median: float | None,
-                     drag_learning: bool = True) -> list[str]:
+                     drag_learning: bool = True, std: dict | None = None) -> list[str]:
     """What online adaptation learnt, for the ``estimate`` summary: the terms at the log's end (as
-    factors on the model) and, where the drag was learnt on no sample of a windy flight, why the
-    wind's magnitude then rests on the model."""
+    factors on the model, with their 1-sigma as a percentage where ``std`` gives it: a term the
+    flight did not teach keeps its prior's) and, where the drag was learnt on no sample of a windy
+    flight, why the wind's magnitude then rests on the model."""
     names = {"thrust": "thrust", "power": "power", "rotor_drag": "rotor drag", "body_drag": "body drag",
              "inflow": "inflow"}
-    terms = ", ".join(f"{names[k]} ×{v:.3f}" for k, v in scale.items())
-    out = [f"  model adapted online (at the end): {terms}"]
+
+    def term(k, v):
+        sd = None if std is None else std.get(k)
+        return f"{names[k]} ×{v:.3f}" + ("" if not sd else f" ±{100 * sd:.0f} %")
+
+    terms = ", ".join(term(k, v) for k, v in scale.items())
+    out = [f"  model adapted online (at the end; 1-sigma): {terms}" if std else
+           f"  model adapted online (at the end): {terms}"]
     if drag_learnt_s > 0:
         out.append(f"    the drag and the inflow term learnt from {drag_learnt_s:.1f} s of manoeuvre")
     elif wind_median is not None and wind_median > DRAG_NOTE_WIND:
@@ -239,7 +246,8 @@ class OfflineResult:
                        f"{m['wind_max_speed_m_s']:.2f} m/s")
         if m.get("model_scale_final") is not None:
             out += adaptation_lines(m["model_scale_final"], m["drag_learnt_s"],
-                                    m.get("wind_median_speed_m_s"), m.get("adapt_drag", True))
+                                    m.get("wind_median_speed_m_s"), m.get("adapt_drag", True),
+                                    m.get("model_scale_std_final"))
         if m.get("contact_point_median_B") is not None:
             c = m["contact_point_median_B"]
             out.append(f"  contact point (median, body FRD): ({c[0]:+.3f}, {c[1]:+.3f}, {c[2]:+.3f}) m")
@@ -435,8 +443,10 @@ def estimate_log(path, vehicle=None, out_dir: Path | None = None, observer: Obse
                   if "est_contact_point_B_x" in est else None)
             scale = (est[[f"est_model_scale_{c}" for c in MODEL_TERMS]].to_numpy()
                      if "est_model_scale_thrust" in est else None)
+            scale_std = (est[[f"est_model_scale_std_{c}" for c in MODEL_TERMS]].to_numpy()
+                         if scale is not None else None)
             stats.add(np.asarray(blk.t, dtype=float), Fb, cb, lb, om2, px, wind, cp, scale,
-                      None if scale is None else est["est_drag_learnt"].to_numpy())
+                      None if scale is None else est["est_drag_learnt"].to_numpy(), scale_std)
             if writer is not None:
                 writer.write(df)
             # copies: a slice of a block would keep the whole block alive

@@ -125,7 +125,8 @@ def fig_adaptation(df: pd.DataFrame, title: str | None = None) -> Figure:
 
     Top: the force-balance gain ``g_T`` and the power gain ``g_P``; bottom: the rotor and body drag
     scales ``s_R``, ``s_B`` and the inflow term ``g_λ`` (these two equal to ``s_R`` and 1 unless
-    the drag is learnt, ``[wind] adapt_drag``). Shaded green: the samples the drag and the inflow
+    the drag is learnt, ``[wind] adapt_drag``), each with its ±1-sigma band where the log has
+    ``est_model_scale_std_*``. Shaded green: the samples the drag and the inflow
     term learnt from (``est_drag_learnt`` rising); grey: contact (true), where the log has it.
     Needs the ``est_model_scale_*`` columns of a run that adapts (:func:`has_adaptation`).
     """
@@ -145,8 +146,12 @@ def fig_adaptation(df: pd.DataFrame, title: str | None = None) -> Figure:
         for comp, label, row, color in _TERMS:
             if f"est_model_scale_{comp}" not in df.columns:
                 continue
-            axes[row].plot(t, df[f"est_model_scale_{comp}"].to_numpy(float), color=color,
-                           linewidth=1.2, label=label)
+            v = df[f"est_model_scale_{comp}"].to_numpy(float)
+            axes[row].plot(t, v, color=color, linewidth=1.2, label=label)
+            if f"est_model_scale_std_{comp}" in df.columns:  # ±1 sigma of the logarithm
+                sd = df[f"est_model_scale_std_{comp}"].to_numpy(float)
+                axes[row].fill_between(t, v * np.exp(-sd), v * np.exp(sd), color=color, alpha=0.12,
+                                       linewidth=0)
         axes[0].set_ylabel("gain (× model)")
         axes[0].set_title("force balance and power", loc="left")
         axes[1].set_ylabel("scale (× model)")
@@ -159,5 +164,5 @@ def fig_adaptation(df: pd.DataFrame, title: str | None = None) -> Figure:
         _figure_legend(fig, axes, ncols=4)
         done = "" if learnt is None else f" Drag learnt from {learnt[-1]:.1f} s of flight."
         _caption(fig, "Online adaptation: the aerodynamic model's terms as factors on the fitted model "
-                      f"(1: as fitted).{done}")
+                      f"(1: as fitted), bands ±1 sigma.{done}")
     return fig

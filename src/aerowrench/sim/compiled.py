@@ -860,6 +860,7 @@ def _log_columns(n: int, has_power: bool, wind_mode: bool, detectors: tuple,
         bsrc[f"est_{base}"] = o_obs + OBS_OUT[base]
     if adapt:
         at("est_model_scale", o_obs + OBS_OUT["model_scale"], schema.MODEL_TERMS)
+        at("est_model_scale_std", o_obs + OBS_OUT["model_scale_std"], schema.MODEL_TERMS)
         src["est_drag_learnt"] = o_obs + OBS_OUT["drag_learnt"]
     for d in detectors:
         key_ = "contact" if d == "contact" else f"{d}_flag"

@@ -356,6 +356,7 @@ def _wind_metrics(log, t, contact, settle, start: float = 0.0) -> dict:
 
         for c in MODEL_TERMS:
             out[f"model_scale_{c}"] = float(log[f"est_model_scale_{c}"][-1])
+            out[f"model_scale_std_{c}"] = float(log[f"est_model_scale_std_{c}"][-1])
         out["drag_learnt_s"] = float(log["est_drag_learnt"][-1])
     return out
 

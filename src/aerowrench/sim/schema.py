@@ -99,6 +99,9 @@ COLUMNS: list[tuple[str, tuple[str, ...] | str, str, str]] = [
     ("est_model_scale", MODEL_TERMS, "1", "online adaptation: the aerodynamic model's learnt terms, as "
      "factors on the model (1: as fitted): thrust gain g_T (force balance), power gain g_P, rotor drag "
      "s_R, body drag s_B (= s_R unless the drag is learnt), inflow term g_λ (1 unless the drag is learnt)"),
+    ("est_model_scale_std", MODEL_TERMS, "1", "online adaptation: the 1-sigma of each learnt term's "
+     "logarithm, its relative uncertainty (the prior's, 0.03 for the gains and 0.3 for the drag and "
+     "the inflow term, where the flight has not taught it; 0 for g_λ unless the drag is learnt)"),
     ("est_drag_learnt", (), "s", "online adaptation: seconds of samples the drag scales and the inflow "
      "term have been learnt from (0 without [wind] adapt_drag, or on a flight that has not manoeuvred "
      "through the air: the model's drag)"),
@@ -121,7 +124,7 @@ WIND: frozenset[str] = frozenset({"est_wind_W", "est_f_aero_W", "est_m_aero_B", 
                                   "est_m_contact_B"})
 
 #: Columns written only by runs whose wind filter adapts the model online (``[wind] adapt``).
-ADAPT: frozenset[str] = frozenset({"est_model_scale", "est_drag_learnt"})
+ADAPT: frozenset[str] = frozenset({"est_model_scale", "est_model_scale_std", "est_drag_learnt"})
 
 #: Columns written only by runs with contact localisation (``simulate(..., localiser=...)``).
 LOCALISATION: frozenset[str] = frozenset({"true_contact_point_B", "est_contact_point_B",
