@@ -60,7 +60,8 @@ def test_adaptation_lines():
     lines = adaptation_lines(scale, 15.0, 6.0)
     assert "rotor drag ×0.700" in lines[0] and "learnt from 15.0 s" in lines[1]
     std = {"thrust": 0.004, "power": 0.003, "rotor_drag": 0.063, "body_drag": 0.3, "inflow": 0.0}
-    assert "rotor drag ×0.700 ±6 %, body drag ×1.200 ±30 %, inflow ×1.000" in adaptation_lines(
+    assert "thrust ×1.000 ±0.4 %, power ×0.990 ±0.3 %, rotor drag ×0.700 ±6.3 %, body drag ×1.200 ±30 %, " \
+        "inflow ×1.000" in adaptation_lines(
         scale, 15.0, 6.0, std=std)[0]
     assert len(adaptation_lines(scale, 0.0, DRAG_NOTE_WIND - 0.5)) == 1
     assert "adapt_drag is off" in adaptation_lines(scale, 0.0, 6.0, drag_learning=False)[1]

@@ -198,7 +198,7 @@ def adaptation_lines(scale: dict, drag_learnt_s: float, wind_median: float | Non
 
     def term(k, v):
         sd = None if std is None else std.get(k)
-        return f"{names[k]} ×{v:.3f}" + ("" if not sd else f" ±{100 * sd:.0f} %")
+        return f"{names[k]} ×{v:.3f}" + ("" if not sd else f" ±{100 * sd:.2g} %")
 
     terms = ", ".join(term(k, v) for k, v in scale.items())
     out = [f"  model adapted online (at the end; 1-sigma): {terms}" if std else
