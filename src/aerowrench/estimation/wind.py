@@ -161,10 +161,12 @@ class WindEstimatorParams:
     release_torque_drop : float
         The release rule's torque-led test (fraction, 0 to < 1; 0: off): a contact whose torque at the
         window's start exceeded ``release_torque_veto`` is also taken as ended when that torque has
-        dropped by at least this fraction over the window while the contact estimate fell to at most
-        ``release_torque_force_keep`` of the contact force estimated then, with no rotor at a limit
-        in the window's later half (a contact that saturates a rotor does so until it ends): a gust
-        as a contact ends may keep the force from the full drop, but hardly moves the torque.
+        dropped by at least this fraction over the window (in the external torque, or in the contact
+        torque estimate itself: as rotors leave a limit the model's torque moves with their speeds)
+        while the contact estimate fell to at most ``release_torque_force_keep`` of the contact force
+        estimated then, with no rotor at a limit in the window's later half (a contact that
+        saturates a rotor does so until it ends): a gust as a contact ends may keep the force from
+        the full drop, but hardly moves the torque.
     release_torque_force_keep : float
         That test's force condition (fraction, > 0 and <= 1): the contact estimate's share of the
         window start's contact force left at most this. A steady push keeps it near 1 while an inertia
