@@ -193,12 +193,9 @@ def adaptation_lines(scale: dict, drag_learnt_s: float, wind_median: float | Non
     factors on the model, with their 1-sigma as a percentage where ``std`` gives it: a term the
     flight did not teach keeps its prior's) and, where the drag was learnt on no sample of a windy
     flight, why the wind's magnitude then rests on the model."""
-    names = {"thrust": "thrust", "power": "power", "rotor_drag": "rotor drag", "body_drag": "body drag",
-             "inflow": "inflow"}
-
     def term(k, v):
         sd = None if std is None else std.get(k)
-        return f"{names[k]} ×{v:.3f}" + ("" if not sd else f" ±{100 * sd:.2g} %")
+        return f"{k.replace('_', ' ')} ×{v:.3f}" + ("" if not sd else f" ±{100 * sd:.2g} %")
 
     terms = ", ".join(term(k, v) for k, v in scale.items())
     out = [f"  model adapted online (at the end; 1-sigma): {terms}" if std else

@@ -16,6 +16,7 @@ from .figures import (
     STARTUP_S,
     _apply_limits,
     _caption,
+    _col,
     _figure_legend,
     _mask,
     _new_figure,
@@ -133,7 +134,7 @@ def fig_adaptation(df: pd.DataFrame, title: str | None = None) -> Figure:
     t = _time(df)
     contact = _mask(df, "true_contact")
     spans = _spans(t, contact) if contact is not None else []
-    learnt = df["est_drag_learnt"].to_numpy(float) if "est_drag_learnt" in df.columns else None
+    learnt = _col(df, "est_drag_learnt")
     learning = _spans(t, np.r_[False, np.diff(learnt) > 0]) if learnt is not None else []
     with matplotlib.rc_context(_RC):
         fig = _new_figure((9.0, 5.6), title)
@@ -144,12 +145,11 @@ def fig_adaptation(df: pd.DataFrame, title: str | None = None) -> Figure:
             ax.axhline(1.0, color="0.3", linewidth=0.7)
         _shade(axes[1], learning, _LEARNING, label="drag learning")
         for comp, label, row, color in _TERMS:
-            if f"est_model_scale_{comp}" not in df.columns:
+            v, sd = _col(df, f"est_model_scale_{comp}"), _col(df, f"est_model_scale_std_{comp}")
+            if v is None:
                 continue
-            v = df[f"est_model_scale_{comp}"].to_numpy(float)
             axes[row].plot(t, v, color=color, linewidth=1.2, label=label)
-            if f"est_model_scale_std_{comp}" in df.columns:  # ±1 sigma of the logarithm
-                sd = df[f"est_model_scale_std_{comp}"].to_numpy(float)
+            if sd is not None:  # ±1 sigma of the logarithm
                 axes[row].fill_between(t, v * np.exp(-sd), v * np.exp(sd), color=color, alpha=0.12,
                                        linewidth=0)
         axes[0].set_ylabel("gain (× model)")
