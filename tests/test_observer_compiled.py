@@ -247,3 +247,15 @@ def test_compiled_equals_step_with_onset_confirmation(soft, adapt):
     assert t[on[0]] == pytest.approx(2.02, abs=1e-6)
     off = _observer("momentum", "fusion", **{**kw, "onset_confirm": 0}).run(soft)
     assert not (off["det_contact_flag"] & (t >= 2.0)).any()
+
+
+def test_compiled_equals_step_with_the_windowed_onset_test(soft):
+    """The windowed onset test (``onset_window`` 4): both paths agree where it fires. At a
+    false-alarm rate of 0.5/s (in-plane gate 10.6) it fires on the soft push's samples and flags
+    one sample more than the per-sample rules alone (measured: 30 against 29)."""
+    kw = dict(arm_time=0.5, adapt_max_airspeed=10.0, onset_confirm=3, false_alarm_rate=0.5)
+    obs_a, obs_b = (_observer("momentum", "fusion", onset_window=4, **kw) for _ in range(2))
+    assert obs_a.wind_estimator.window_gate == pytest.approx(-2 * np.log(0.005), rel=1e-9)
+    ref, _ = _agree(obs_a, obs_b, soft)
+    off = _observer("momentum", "fusion", **kw).run(soft)
+    assert int(ref["det_contact_flag"].sum()) == int(off["det_contact_flag"].sum()) + 1

@@ -780,6 +780,31 @@ def _chol_solve(A, nn, b):
 
 
 @nb.njit(cache=True)
+def window_nis(ring, n, head):
+    """The windowed onset test: ``(Σ y)ᵀ (Σ S)⁻¹ (Σ y)`` over ``n`` samples of ``ring`` (M, 9), each
+    a force innovation ``y`` (3,, body) and its covariance ``S`` (xx, xy, xz, yy, yz, zz), from row
+    ``head`` (the oldest) on, cyclically, oldest first; in the rotor plane (body x, y) only: the
+    thrust and inflow model's error acts along the thrust and makes the axial innovations of
+    successive samples correlated. A step that persists adds up over the window where independent
+    innovations do not: without one it is chi-square with 2 dof, like one sample's in-plane NIS.
+    0 where the summed covariance is not positive definite."""
+    M = ring.shape[0]
+    y0 = y1 = 0.0
+    a = b = d = 0.0
+    for i in range(n):
+        r = ring[(head + i) % M]
+        y0 += r[0]
+        y1 += r[1]
+        a += r[3]
+        b += r[4]
+        d += r[6]
+    det = a * d - b * b
+    if a <= 0.0 or det <= 0.0:
+        return 0.0
+    return (d * y0 * y0 - 2.0 * b * y0 * y1 + a * y1 * y1) / det
+
+
+@nb.njit(cache=True)
 def _spd_quad(S, lo, nn, y, A, piv, b):
     """``yᵀ S[lo:lo+nn, lo:lo+nn]⁻¹ y`` for ``y`` (nn,); scratch ``A`` (>= nn, >= nn), ``b`` (>= nn,).
 
@@ -849,7 +874,7 @@ def wind_ekf_work_size(n, nx):
 def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_f, rel_f, gate_f,
                   k_f, rho, area, rpos, d_xy, d_z, cd_area, k_inflow, eta, p_idle, nit,
                   kf_veh, qg, bound, adapt, t_vz, sig_vz, v_drag, v_learn, out, work=None, v_hold=0.0,
-                  qd_factor=1.0, drag_adapt=True, wb=None):
+                  qd_factor=1.0, drag_adapt=True, wb=None, inn=None):
     """Predict + update of the wind EKF (:mod:`aerowrench.estimation.wind`) on the estimator's model.
 
     The state ``x`` is the wind ``w_W`` (3,) or, with online adaptation, ``(w_W, ln g_T, ln g_P,
@@ -1090,6 +1115,12 @@ def wind_ekf_step(x, Pc, q, dt, R, v_W, w, Pm, use_p, fm, fk, use_f, sig_p, sig_
         out[0] = _spd_quad(Sa, 0, 3, y, A, piv, b)
         out[13] = min(nis_f, out[0])
         y[0], y[1], y[2] = y0, y1, y2
+    if inn is not None:
+        # the force innovation (the gate's) and its covariance (xx, xy, xz, yy, yz, zz): the windowed
+        # onset test's sample
+        inn[0], inn[1], inn[2] = y[0], y[1], y[2]
+        inn[3], inn[4], inn[5] = Sa[0, 0], Sa[0, 1], Sa[0, 2]
+        inn[6], inn[7], inn[8] = Sa[1, 1], Sa[1, 2], Sa[2, 2]
     # power NIS (before update); without power measurements (a log that has none) their
     # innovation covariance can be singular
     out[9] = _spd_quad(Sa, 3, n, y[3:], A, piv, b) if use_p else 0.0
@@ -1303,7 +1334,7 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro",
                "track_min_airspeed", "onset_gate", "onset_confirm", "adapt_drag_ground_speed",
                "adapt_drag_window", "adapt_drag_q_factor", "adapt_drag_noise_factor", "hub_velocities",
-               *(f"ident_prior_{j}" for j in range(9)))
+               *(f"ident_prior_{j}" for j in range(9)), "onset_window", "onset_window_gate")
 #: the slot of the wind filter's drag-hold ground speed in the parameter vector
 _FP_DRAG_GROUND_SPEED = OBS_FPARAMS.index("adapt_drag_ground_speed")
 #: the slots of the drag's learning window and of the wind's process noise factor within it
@@ -1314,6 +1345,11 @@ _FP_IDENT_PRIOR = OBS_FPARAMS.index("ident_prior_0")
 _FP_DRAG_NOISE = OBS_FPARAMS.index("adapt_drag_noise_factor")
 #: whether the model's torque includes the hub velocities of the body rates
 _FP_HUB = OBS_FPARAMS.index("hub_velocities")
+#: the windowed onset test's length in samples (0: off)
+_FP_ONSET_WINDOW = OBS_FPARAMS.index("onset_window")
+_FP_WINDOW_GATE = OBS_FPARAMS.index("onset_window_gate")
+#: the longest window the state has room for (samples)
+ONSET_WINDOW_MAX = 16
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
@@ -1321,8 +1357,8 @@ OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
              "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47, "c_hold_W": 48, "c_n": 51,
              "c_gated": 52, "prev_gyro": 53, "imu_raw": 56, "imu_since": 62, "imu_has": 64,
-             "onset_n": 66, "drag_time": 67}
-OBS_STATE_SIZE = 68
+             "onset_n": 66, "drag_time": 67, "inn_n": 68, "inn_head": 69, "inn": 70}
+OBS_STATE_SIZE = 70 + 9 * ONSET_WINDOW_MAX
 #: slots of the onset confirmation (``onset_confirm``): its lower level and count in ``fp``, its run in ``S``
 OBS_ONSET_GATE = OBS_FPARAMS.index("onset_gate")
 _S_ONSET_N = OBS_STATE["onset_n"]
@@ -1449,9 +1485,12 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     WXm, WPm = WX[:nxm], WP[:nxm]
     WXs, WPs = WX[nxm:], WP[nxm:]
     nw = wind_ekf_work_size(n, nxm)
-    buf = np.empty(82 + 3 * n + nw)
+    buf = np.empty(91 + 3 * n + nw)
     wout_s = buf[64 + 3 * n + nw:79 + 3 * n + nw]  # the identifying filter's outputs
     zeros3 = buf[79 + 3 * n + nw:82 + 3 * n + nw]  # its known contact (none); the rates, hubs off
+    winn = buf[82 + 3 * n + nw:91 + 3 * n + nw]  # the force innovation of the windowed onset test
+    m_win = int(fp[_FP_ONSET_WINDOW])
+    ring = S[70:70 + 9 * ONSET_WINDOW_MAX].reshape((ONSET_WINDOW_MAX, 9))
     zeros3[:] = 0.0
     sig_fs = np.empty(3)  # and its measurement noise (its wind steady: the model's error is correlated)
     sig_ps = np.empty(n)
@@ -1641,6 +1680,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         nis_f = 0.0
         nis_p = 0.0
         onset_n = 0.0
+        window_t = 0.0  # the windowed onset test's statistic (0: not tested)
+        win_ok = False
         S[25] += dt
         reacquiring = t < S[43]
         if wind_mode:
@@ -1710,7 +1751,25 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 wind_ekf_step(WXm, WPm, qw, wdt, R, h_vel, h_om, h_pw, use_p, fm, fk, use_f, sig_p, sig_f,
                               fp[35], gate, fp[37], fp[38], fp[39], rpos, fp[40], fp[41], fp[42], fp[43],
                               fp[44], fp[45], nit, fp[29], qg, gbound, learn, fp[57], fp[58], fp[59],
-                              fp[60], wout, wwork, fp[_FP_DRAG_GROUND_SPEED], 1.0, False, wb)
+                              fp[60], wout, wwork, fp[_FP_DRAG_GROUND_SPEED], 1.0, False, wb, winn)
+                if m_win > 0 and use_force and not converging and not contact:
+                    # the windowed onset test: this sample's innovation into the last m_win (the
+                    # window restarts wherever a sample is not tested: a flag up, start-up, no force)
+                    win_ok = True
+                    nn = int(S[68])
+                    hd = int(S[69])
+                    if nn < m_win:
+                        row = (hd + nn) % m_win
+                        nn += 1
+                    else:
+                        row = hd
+                        hd = (hd + 1) % m_win
+                    for i in range(9):
+                        ring[row, i] = winn[i]
+                    S[68] = nn
+                    S[69] = hd
+                    if nn == m_win:
+                        window_t = window_nis(ring[:m_win], nn, hd)
                 if use_p:
                     S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
                 S[52] = 1.0 if (known and wout[2] < 0.5) else 0.0
@@ -1742,6 +1801,9 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 if ((not contact or S[_S_ONSET_N] >= fp[OBS_ONSET_GATE + 1]) and use_force and not converging
                         and wout[0] > fp[OBS_ONSET_GATE]):
                     onset_n = S[_S_ONSET_N] + 1.0
+                if window_t > fp[_FP_WINDOW_GATE] and onset_n < fp[OBS_ONSET_GATE + 1]:
+                    # the windowed test fired: an onset run that has confirmed
+                    onset_n = fp[OBS_ONSET_GATE + 1]
                 S[25] = 0.0
             elif S[26] < 0.5:
                 for i in range(6):
@@ -1750,6 +1812,9 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     S[44 + i] = 0.0
                 S[26] = 1.0
         S[_S_ONSET_N] = onset_n
+        if not win_ok:
+            S[68] = 0.0
+            S[69] = 0.0
         has_aero = S[26] > 0.5
         # 2. the external wrench
         S[24] += dt
@@ -1930,7 +1995,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 am = S[27 + i] - S[44 + i] if i < 3 else S[27 + i]
                 d2 += e[i] * e[i] / (var0[i] + fp[20] * am * am)
             c_flag = armed and d2 > fp[19]
-            n_flag = armed and (nis_f > fp[22] or 0.0 < fp[OBS_ONSET_GATE + 1] <= onset_n)
+            n_flag = armed and (nis_f > fp[22] or 0.0 < fp[OBS_ONSET_GATE + 1] <= onset_n
+                                or window_t > fp[_FP_WINDOW_GATE])
             p_flag = armed and power_test and nis_p > fp[23]
             fused = c_flag or n_flag or p_flag
         for i in range(3):

@@ -508,6 +508,8 @@ class ObserverState(NamedTuple):
     onset_n : int, samples in a row whose force NIS exceeded the onset confirmation's lower level
         (``onset_confirm``; 0 while off): a run starts with no contact flagged and, once it has
         confirmed, goes on through the contact it raised
+    inn_ring : tuple of (9,) arrays, the force innovations (and covariances) of the last samples the
+        windowed onset test took (``onset_window``; oldest first), () where it restarts
     """
 
     wrench: EstimatorState
@@ -530,6 +532,7 @@ class ObserverState(NamedTuple):
     c_gated: bool = False
     repeat: dict | None = None
     onset_n: int = 0
+    inn_ring: tuple = ()
 
 
 def model_scale(x, P) -> tuple[np.ndarray, np.ndarray]:
@@ -562,7 +565,8 @@ class _DetectorModel:
 
 
 def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, nis_power: float,
-           armed: bool, onset: bool = False) -> tuple[tuple[DetectorOutput, ...], bool]:
+           armed: bool, onset: bool = False,
+           window_fired: bool = False) -> tuple[tuple[DetectorOutput, ...], bool]:
     """Every detector on one sample of the contact remainder; returns (outputs, fused flag).
 
     Parameters
@@ -577,6 +581,8 @@ def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, 
         start-up time (wind mode) and the re-arm time after an invalid stretch
     onset : bool, the onset confirmation (``onset_confirm``) holds: the ``nis`` detector fires as at
         the gate (its statistic, this sample's force NIS, may be below the gate)
+    window_fired : bool, the windowed onset test (``onset_window``) is above its gate: the ``nis``
+        detector fires too
     """
     e = np.concatenate((f_c_W, m_c_B))
     if aero is None:
@@ -592,7 +598,7 @@ def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, 
     # remainder test: the estimator's noise plus the model's own error (diagonal form)
     d2 = float(np.sum(e * e / (dm.var0 + dm.rel2 * am * am)))
     c_flag = armed and d2 > dm.chi2_threshold
-    n_flag = armed and (nis_force > dm.nis_gate or onset)
+    n_flag = armed and (nis_force > dm.nis_gate or onset or window_fired)
     p_flag = armed and dm.power_test and nis_power > dm.power_gate
     fused = bool(c_flag or n_flag or p_flag)
     outs = (DetectorOutput("seed", s_stat, dm.seed_threshold, bool(armed and s_stat > dm.seed_threshold)),
@@ -883,6 +889,7 @@ class Observer:
         converging = t - t0 < self._det.arm_time or reacquiring
         c_hold, c_n, c_gated = st.c_hold_W, st.c_n, st.c_gated
         onset_n = 0
+        inn_ring, window_stat = (), 0.0
         if we is not None:
             wind_gate = st.contact and not reacquiring  # the flag gates the wind filter's force
             if not wind_gate:
@@ -926,6 +933,19 @@ class Observer:
                 if ((not wind_gate or st.onset_n >= we.params.onset_confirm) and use_force
                         and not converging and wo.nis_force_alone > we.onset_gate):
                     onset_n = st.onset_n + 1
+                m_win = we.onset_window
+                if m_win > 0 and use_force and not converging and not wind_gate:
+                    # the windowed onset test: this sample's innovation into the last m_win (the
+                    # window restarts wherever a sample is not tested)
+                    inn_ring = (st.inn_ring + (wo.innovation,))[-m_win:]
+                    if len(inn_ring) == m_win:
+                        from .kernels import window_nis
+
+                        window_stat = window_nis(np.array(inn_ring), m_win, 0)
+                        if window_stat > we.window_gate:
+                            # fired: an onset run that has confirmed (it goes on through the contact
+                            # while the samples stay above the lower level)
+                            onset_n = max(onset_n, we.params.onset_confirm)
                 if restore_pending and st.aero is not None:
                     # the wind was put back at the flag's rise: the contact estimate (and the known
                     # terms it was integrated against) follow the model's change, the external wrench
@@ -978,7 +998,8 @@ class Observer:
         # the relative model error of the remainder test applies to the aerodynamic part only
         aero_only = None if we is None else (aero[0] - aero[2], aero[1])
         onset = we is not None and 0 < we.params.onset_confirm <= onset_n
-        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero_only, nis_f, nis_p, armed, onset)
+        dets, contact = detect(self._det, f_c, m_c, m_rotor, aero_only, nis_f, nis_p, armed, onset,
+                               we is not None and window_stat > we.window_gate)
         # outside the domain the detectors are off, but for the wind filter what they said last holds
         # (otherwise a contact that saturates the rotors would be learnt as wind)
         gate = contact if in_domain else st.contact
@@ -1008,7 +1029,7 @@ class Observer:
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
         self.state = ObserverState(wrench, wind_state, gate, t0, t, last, pending, wind_pending, aero,
                                    usable, rearm_until, history, reacquire_until, flagged_run,
-                                   restore_pending, c_hold, c_n, c_gated, repeat, onset_n)
+                                   restore_pending, c_hold, c_n, c_gated, repeat, onset_n, inn_ring)
         self.held_measurement = held if held is not None else meas
         if not valid:
             self.invalid_samples += 1
@@ -1215,6 +1236,7 @@ class Observer:
                       track_during_contact=float(wp.tracks_contact), q_track_factor=wp.q_track_factor,
                       contact_hold_tau=wp.contact_hold_tau, track_min_airspeed=wp.track_min_airspeed,
                       onset_gate=we.onset_gate, onset_confirm=float(wp.onset_confirm),
+                      onset_window=float(we.onset_window), onset_window_gate=we.window_gate,
                       adapt_drag_ground_speed=wp.adapt_drag_ground_speed,
                       adapt_drag_window=wp.adapt_drag_window, adapt_drag_q_factor=wp.adapt_drag_q_factor,
                       adapt_drag_noise_factor=wp.adapt_drag_noise_factor,

@@ -53,7 +53,7 @@ from scipy import stats
 from .._choices import WIND_METHODS
 from ..aero.model import INFLOW_NEWTON, EstimatorAeroModel
 from ..errors import ParameterError
-from ..kernels import est_model, ident_restart, take_identified, wind_ekf_step, wind_prep
+from ..kernels import ONSET_WINDOW_MAX, est_model, ident_restart, take_identified, wind_ekf_step, wind_prep
 from ..rotations import quat_to_rotmat
 from ..sensors import Measurement, SensorParams
 from ..vehicle import VehicleParams, rotor_wrench
@@ -285,6 +285,19 @@ class WindEstimatorParams:
         row above it have probability about ``onset_level ** n`` per sample (the innovations of a
         consistent filter are white; a held sample's successor shares the held wind's error, which
         makes it larger: docs/wind.md).
+    onset_window : int
+        The windowed onset test (method ``"fusion"``; samples, 0: off, at most 16): the in-plane
+        force innovations (body x, y) of the last ``onset_window`` samples, summed, against their
+        summed covariance, ``(Σ y)ᵀ (Σ S)⁻¹ (Σ y)``; above its gate (chi-squared, 2 dof, at the
+        force gate's per-sample false-alarm probability: 25.6 at 1/h and 100 Hz) the ``nis``
+        detector fires, and the onset run counts as confirmed (it goes on through the contact
+        while the samples stay above ``onset_level``). Without a contact it is chi-squared with
+        2 dof like one sample's in-plane NIS (white innovations); a step of contact force adds up
+        over the window, so a contact whose first samples stay under the gates, and whose later
+        ones the wind takes up, is seen all the same. In the rotor plane only: a thrust or inflow
+        model error acts along the thrust and makes successive axial innovations correlated. It
+        runs only while no contact is flagged, past the start-up and re-acquisition; the window
+        restarts wherever a sample's force is not tested.
     adapt_drag_ground_speed : float
         With ``adapt_drag``: the drag scale is held (its uncertainty still in the innovations) while
         the horizontal ground speed is under this (m/s, >= 0; 0: never held). In steady wind the
@@ -365,6 +378,7 @@ class WindEstimatorParams:
     track_min_airspeed: float = 5.0
     onset_confirm: int = 3
     onset_level: float = 0.01
+    onset_window: int = 0
     adapt_drag_ground_speed: float = 0.5
     adapt_sigma0_inflow: float = 0.3
     adapt_drag_window: float = 15.0
@@ -412,6 +426,10 @@ class WindEstimatorParams:
                 or self.onset_confirm < 0:
             raise ParameterError("wind.onset_confirm", f"must be an integer >= 0 (0: off), got "
                                  f"{self.onset_confirm!r}")
+        if isinstance(self.onset_window, bool) or not isinstance(self.onset_window, int) \
+                or not 0 <= self.onset_window <= ONSET_WINDOW_MAX:
+            raise ParameterError("wind.onset_window", f"must be an integer in [0, {ONSET_WINDOW_MAX}] "
+                                 f"(samples; 0: off), got {self.onset_window!r}")
         if not (0.0 < self.onset_level < 1.0):
             raise ParameterError("wind.onset_level", f"must be in (0, 1) (a per-sample probability), got "
                                  f"{self.onset_level!r}")
@@ -485,6 +503,9 @@ class WindOutput(NamedTuple):
         (:attr:`WindEstimatorParams.tracks_contact`; else None)
     nis_force_alone : float, the force NIS against the wind alone, any known contact left in the
         measurement (``nis_force`` where none is known): the onset confirmation's statistic
+    innovation : (9,) array or None, the force innovation before the update (N, body; the gate's,
+        any known contact taken out) and its covariance (xx, xy, xz, yy, yz, zz; N²): the windowed
+        onset test's sample
     """
 
     wind_W: np.ndarray
@@ -495,6 +516,7 @@ class WindOutput(NamedTuple):
     f_gain_W: np.ndarray | None = None
     f_meas_W: np.ndarray | None = None
     nis_force_alone: float = 0.0
+    innovation: np.ndarray | None = None
 
 
 class WindEstimator:
@@ -542,6 +564,10 @@ class WindEstimator:
         pa = self.params
         self.onset_gate = (min(self.gate, _chi2_isf(pa.onset_level, 3))
                            if pa.onset_confirm > 0 and pa.method == "fusion" else math.inf)
+        # the windowed onset test's length (samples; 0: off; only with the force gated, method fusion)
+        self.onset_window = pa.onset_window if pa.method == "fusion" else 0
+        # its gate: the in-plane (2 dof) level of the force gate's per-sample false-alarm probability
+        self.window_gate = _chi2_isf(self.params.false_alarm_rate * dt, 2)
         # power consistency: an exponential average (τ) of the power NIS; ~2τ/dt samples' worth
         N = 2.0 * self.params.power_window / dt
         self.power_gate = _chi2_isf(self.params.false_alarm_rate * dt, N * vehicle.n_rotors) / N
@@ -549,6 +575,7 @@ class WindEstimator:
         self._sensors = sensors
         n = vehicle.n_rotors
         self._R, self._fm, self._sigp, self._out = np.empty((3, 3)), np.empty(3), np.empty(n), np.zeros(15)
+        self._inn = np.zeros(9)
         pa = self.params
         self.adapting = pa.adapt and pa.method in ("force", "fusion")  # the gains learn from the force
         self._qg = np.array([pa.adapt_q, pa.adapt_q, pa.adapt_q_drag])
@@ -669,13 +696,13 @@ class WindEstimator:
                       p.adapt_vertical_window, p.adapt_vertical_sigma,
                       p.adapt_drag_airspeed if p.adapt_drag else math.inf, p.adapt_max_airspeed, out, None,
                       p.adapt_drag_ground_speed, 1.0, False,
-                      np.asarray(meas.gyro_B, float) if p.hub_velocities else self._zeros3)
+                      np.asarray(meas.gyro_B, float) if p.hub_velocities else self._zeros3, self._inn)
         nis_p = state.nis_power_avg
         if use_p:
             nis_p += -math.expm1(-dt / p.power_window) * (float(out[9]) - nis_p)
         return (WindState(x, P, nis_p, True, drag_time, xs, Ps),
                 WindOutput(x[:3].copy(), out[3:6].copy(), out[6:9].copy(), float(out[13]), bool(out[2]),
-                           out[10:13].copy(), f_meas_W, float(out[0])))
+                           out[10:13].copy(), f_meas_W, float(out[0]), self._inn.copy()))
 
     # ------------------------------------------------------------ stateful wrapper
     def reset(self) -> None:

@@ -280,6 +280,9 @@ class WindEstimationSpec(_M):
                                       "default 3")
     onset_level: float | None = Field(None, gt=0, lt=1, description="the lower level, as a per-sample "
                                       "chi-squared (3 dof) tail probability; default 0.01")
+    onset_window: int | None = Field(None, ge=0, le=16, description="windowed onset test: the in-plane "
+                                     "force innovations of this many samples summed against their gate "
+                                     "(0: off); default 0")
     adapt_sigma0_inflow: float | None = Field(None, ge=0, description="with adapt_drag: prior 1-sigma of "
                                               "the learnt inflow gain (ln k_inflow; 0: taken as "
                                               "known); default 0.3")
@@ -598,7 +601,8 @@ class Scenario(_M):
                               adapt=we.adapt, adapt_drag=we.adapt_drag,
                               track_during_contact=we.track_during_contact)
             # None: the filter's default
-            for f in ("track_min_airspeed", "onset_confirm", "onset_level", "adapt_sigma0_inflow"):
+            for f in ("track_min_airspeed", "onset_confirm", "onset_level", "onset_window",
+                      "adapt_sigma0_inflow"):
                 if getattr(we, f) is not None:
                     kw["wind"][f] = getattr(we, f)
         if localise:
