@@ -62,7 +62,7 @@ from aerowrench.atomic import write_json
 from aerowrench.cli import SEED
 from aerowrench.experiments.runner import fmt_num
 from aerowrench.experiments.scenarios import MismatchSpec, find_scenario, load_scenario
-from aerowrench.experiments.sweep import run_sweep
+from aerowrench.experiments.sweep import poisson_ci, run_sweep, wilson
 
 #: the cases of the table: (label, [mismatch] fields)
 CASES: tuple[tuple[str, dict], ...] = (
@@ -95,7 +95,8 @@ WINDOW_S = 0.1
 
 def _part(args):
     """One sweep of one case: (case index, part, summary, runs)."""
-    i, part, n, mm, adapt, track, drag_all, onset, inflow_sigma, base_seed = args  # track: None/True/False
+    # track: None/True/False
+    i, part, n, mm, adapt, track, drag_all, onset, inflow_sigma, base_seed, window = args
     sc = load_scenario(find_scenario(part))
     update = {"mismatch": MismatchSpec(**mm)}
     we = {}
@@ -111,6 +112,8 @@ def _part(args):
         we["track_during_contact"] = track
     if onset is not None:  # onset_confirm / onset_level
         we["onset_confirm"], we["onset_level"] = onset
+    if window is not None:  # onset_window
+        we["onset_window"] = window
     if we:
         update["wind_estimation"] = sc.wind_estimation.model_copy(update=we)
     sc = sc.model_copy(update=update)
@@ -160,6 +163,7 @@ def case_figures(parts: dict) -> dict:
         "release_never_dropped": rel["never_dropped"],
         "contact_sweep_false_stretches": cd["false_stretches_all"],
         "contact_sweep_false_per_hour": cd["false_stretches_per_hour_all"],
+        "contact_sweep_hours": cd["flight_hours_outside_contact"],
         "contact_sweep_latched_runs": cd["latched_runs"],
         "contact_sweep_runs": len(cont_runs),
         "contact_sweep_wind_speed_rmse_m_s": cont["wind_speed_rmse_m_s"]["pooled"],
@@ -246,6 +250,47 @@ def format_outliers(rows: list[tuple[str, dict]]) -> str:
     return "\n".join(["1 N contact sweep, runs behind the tails (seed#contact):"] + (lines or ["  none"]))
 
 
+def pooled(rows: list[tuple[str, dict]]) -> dict:
+    """The rates a user meets over every case at once, with their 95 % intervals: 1 N contacts
+    flagged within the window and latched runs (Wilson), false stretches per hour (Poisson)."""
+    def prop(k: int, n: int) -> dict:
+        return {"k": int(k), "n": int(n), "rate": k / n if n else math.nan, "ci95": list(wilson(k, n))}
+
+    def per_hour(k: int, h: float) -> dict:
+        return {"k": int(k), "hours": float(h), "per_hour": k / h if h > 0 else math.nan,
+                "ci95": poisson_ci(int(k), h)}
+
+    fs = [f for _, f in rows]
+    hit = sum(round(f["detected_1n_within_0.1s"] * f["contacts_1n"]) for f in fs)
+    return {
+        "detected_1n_within_0.1s": prop(hit, sum(f["contacts_1n"] for f in fs)),
+        "contact_sweep_latched_runs": prop(sum(f["contact_sweep_latched_runs"] for f in fs),
+                                           sum(f["contact_sweep_runs"] for f in fs)),
+        "contact_sweep_false": per_hour(sum(f["contact_sweep_false_stretches"] for f in fs),
+                                        sum(f["contact_sweep_hours"] for f in fs)),
+        "turbulence_false": per_hour(sum(f["turbulence_false_stretches"] for f in fs),
+                                     sum(f["turbulence_hours"] for f in fs)),
+        "turbulence_latched_runs": prop(sum(f["turbulence_latched_runs"] for f in fs),
+                                        sum(f["turbulence_runs"] for f in fs)),
+    }
+
+
+def format_pooled(p: dict) -> str:
+    def prop(d: dict) -> str:
+        lo, hi = d["ci95"]
+        return f"{d['k']}/{d['n']} ({100 * d['rate']:.1f} %, 95 % CI {100 * lo:.1f}-{100 * hi:.1f} %)"
+
+    def rate(d: dict) -> str:
+        lo, hi = d["ci95"]
+        return f"{d['k']} in {d['hours']:.2f} h ({d['per_hour']:.1f} per hour, 95 % CI {lo:.1f}-{hi:.1f})"
+
+    return ("all cases pooled: 1 N contacts flagged within 0.1 s " + prop(p["detected_1n_within_0.1s"])
+            + "; latched contact-sweep runs " + prop(p["contact_sweep_latched_runs"])
+            + "; false stretches, contact sweep " + rate(p["contact_sweep_false"])
+            + "; false stretches, contact-free turbulence " + rate(p["turbulence_false"])
+            + ", latched runs there " + prop(p["turbulence_latched_runs"]))
+
+
 def format_table(rows: list[tuple[str, dict]]) -> str:
     head = ("case", "steady wind RMSE speed / vector (m/s)",
             "steady wind after a manoeuvre, speed / vector (m/s)",
@@ -265,7 +310,7 @@ def format_table(rows: list[tuple[str, dict]]) -> str:
             fmt_num(f["calm_push_contact_force_rmse_N"]),
             f"{fmt_num(f['turbulence_false_per_hour'])} ({f['turbulence_false_stretches']}, "
             f"{f['turbulence_hours']:.2f})",
-            f"{fmt_num(f['detected_1n_within_0.1s'])} (n = {f['contacts_1n']})",
+            f"{round(f['detected_1n_within_0.1s'] * f['contacts_1n'])}/{f['contacts_1n']}",
             f"{fmt_num(f['release_median_s'])} / {fmt_num(f['release_p90_s'])} / "
             f"{fmt_num(f['release_p99_s'])}",
             f"{fmt_num(f['contact_sweep_false_per_hour'])} ({f['contact_sweep_false_stretches']})",
@@ -294,6 +339,8 @@ def main(argv=None) -> None:
                       help="the wind held during a contact ([wind] track_during_contact = false)")
     ap.add_argument("--onset", nargs=2, metavar=("N", "LEVEL"), default=None,
                     help="onset confirmation ([wind] onset_confirm = N, onset_level = LEVEL; N = 0: off)")
+    ap.add_argument("--onset-window", type=int, default=None, metavar="M",
+                    help="the windowed onset test over M samples ([wind] onset_window = M; 0: off)")
     ap.add_argument("--inflow-sigma", type=float, default=None,
                     help="with --adapt: where the drag learns, the prior 1-sigma of the learnt inflow gain "
                     "(ln k_inflow; [wind] adapt_sigma0_inflow, default 0.3; 0: the inflow taken as known)")
@@ -310,7 +357,8 @@ def main(argv=None) -> None:
     if not cases:
         ap.error(f"--cases: none of {a.cases} is a case; known: {', '.join(c[0] for c in CASES)}")
     counts = RUNS["quick" if a.quick else "full"]
-    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all, onset, a.inflow_sigma, a.base_seed)
+    jobs = [(i, part, n, mm, a.adapt, a.track, a.adapt_drag_all, onset, a.inflow_sigma, a.base_seed,
+             a.onset_window)
             for i, (_, mm) in enumerate(cases) for part, n in zip(PARTS, counts, strict=True)]
     jobs.sort(key=lambda j: -j[2] * SECONDS[j[1]])  # longest first
     t0 = time.perf_counter()
@@ -328,10 +376,13 @@ def main(argv=None) -> None:
           f"{('every part' if a.adapt_drag_all else 'the manoeuvres') + ')' if a.adapt else ''}"
           f"{f', inflow gain prior 1-sigma {a.inflow_sigma:g}' if a.inflow_sigma is not None else ''}"
           f"{', wind held during contact' if a.track is False else ', wind tracked during contact'}"
-          f"{f', onset confirmation {onset[0]} above p = {onset[1]:g}' if onset and onset[0] else ''}, "
+          f"{f', onset confirmation {onset[0]} above p = {onset[1]:g}' if onset and onset[0] else ''}"
+          f"{f', windowed onset test over {a.onset_window} samples' if a.onset_window else ''}, "
           f"fused contact flag; seeds from {a.base_seed}; "
           f"{wall:.0f} s wall)")
     print(format_table(rows))
+    pool = pooled(rows)
+    print(format_pooled(pool))
     print(format_outliers(rows))
     learnt = format_learnt(rows, cases)
     if learnt:
@@ -342,9 +393,11 @@ def main(argv=None) -> None:
         write_json(a.json, {"mode": "quick" if a.quick else "full", "adapt": a.adapt, "adapt_drag": drag,
                             "track": a.track is not False, "onset": None if onset is None else list(onset),
                             "inflow_sigma": a.inflow_sigma, "base_seed": a.base_seed,
+                            "onset_window": a.onset_window,
                             "runs_per_case": per_case, "wall_s": wall,
                             "cases": [{"case": n, "mismatch": mm, **f}
-                                      for (n, f), (_, mm) in zip(rows, cases, strict=True)]})
+                                      for (n, f), (_, mm) in zip(rows, cases, strict=True)],
+                            "pooled": pool})
         print(f"wrote {a.json}")
     if any(math.isnan(f[k]) for _, f in rows for k in ("steady_wind_speed_rmse_m_s",
                                                         "manoeuvre_wind_speed_rmse_m_s")):

@@ -219,3 +219,26 @@ def test_benchmark_lists_the_runs_behind_its_tails():
                                ("b", {"contact_sweep_outliers": bm.outliers(runs[:1])})])
     assert "a: late 1001#1 1.20 s; release > 1 s 1001#0 1.5 s, 1001#2 ∞ s; latched 1001" in text
     assert "b:" not in text
+
+
+def test_benchmark_pools_the_cases_with_their_intervals():
+    """The pooled line counts over every case: 1 N contacts flagged in time and latched runs with
+    their Wilson intervals, false stretches per hour with the exact Poisson one (0 in 1 h: at most
+    3.69 per hour, -ln(0.025))."""
+    bm = _bench_mismatch()
+    case = {"detected_1n_within_0.1s": 101 / 102, "contacts_1n": 102, "contact_sweep_latched_runs": 1,
+            "contact_sweep_runs": 34, "contact_sweep_false_stretches": 3, "contact_sweep_hours": 0.25,
+            "turbulence_false_stretches": 0, "turbulence_hours": 0.5, "turbulence_latched_runs": 0,
+            "turbulence_runs": 30}
+    p = bm.pooled([("a", case), ("b", case)])
+    d = p["detected_1n_within_0.1s"]
+    assert (d["k"], d["n"]) == (202, 204)
+    lo, hi = d["ci95"]
+    assert lo < 202 / 204 < hi and hi < 1.0
+    assert p["contact_sweep_latched_runs"]["k"] == 2 and p["contact_sweep_latched_runs"]["n"] == 68
+    cf = p["contact_sweep_false"]
+    assert cf["k"] == 6 and cf["per_hour"] == pytest.approx(12.0)
+    tf = p["turbulence_false"]
+    assert tf["ci95"][0] == 0.0 and tf["ci95"][1] == pytest.approx(-math.log(0.025), rel=1e-6)
+    text = bm.format_pooled(p)
+    assert "202/204 (99.0 %" in text and "6 in 0.50 h (12.0 per hour" in text

@@ -19,7 +19,7 @@ _NAMES = {
                      "find_scenario"), "scenarios"),
     **dict.fromkeys(("RunOutput", "run_scenario", "evaluate_checks", "write_run", "paper_scenarios"),
                     "runner"),
-    **dict.fromkeys(("wilson", "run_sweep", "SweepResult", "roc_curve"), "sweep"),
+    **dict.fromkeys(("wilson", "poisson_ci", "run_sweep", "SweepResult", "roc_curve"), "sweep"),
     **dict.fromkeys(("PAPER_CLAIMS", "write_reproduction", "experiment_figures"), "report"),
     **dict.fromkeys(("steady_wind_case", "steady_wind_table", "summarise", "format_table"), "wind_table"),
 }

@@ -32,8 +32,8 @@ from ..errors import OutputError, ParameterError, did_you_mean
 from ..estimation.wind import WindEstimatorParams
 from ..sim.metrics import CONTACT_TOL_S, LATCH_S, edges, flag_figures, quiet_mask
 
-__all__ = ["wilson", "run_sweep", "SweepResult", "roc_curve", "user_summary", "user_table", "pool_map",
-           "dask_map", "state_dir"]
+__all__ = ["wilson", "poisson_ci", "run_sweep", "SweepResult", "roc_curve", "user_summary", "user_table",
+           "pool_map", "dask_map", "state_dir"]
 
 #: The most runs in one chunk (the unit sent to a worker, kept on disk, counted by the progress bar).
 MAX_CHUNK = 16
@@ -279,7 +279,7 @@ def run_sweep(path, n_runs: int, out_dir: Path | None = None, *, base_seed: int 
             "median_latency_s": float(np.median(finite)) if finite else math.nan,
             "false_alarm_stretches": fa,
             "false_alarms_per_hour": fa / quiet_h if quiet_h > 0 else math.nan,
-            "false_alarms_per_hour_ci95": _poisson_ci(fa, quiet_h),
+            "false_alarms_per_hour_ci95": poisson_ci(fa, quiet_h),
             "roc": {"threshold_scale": s.tolist(), "detection_rate": tpr.tolist(),
                     "false_alarms_per_hour": fph.tolist()},
         }
@@ -433,7 +433,7 @@ def user_summary(runs: list, name: str) -> dict:
     return {
         "false_stretches_all": fs, "flight_hours_outside_contact": hours,
         "false_stretches_per_hour_all": fs / hours if hours > 0 else math.nan,
-        "false_stretches_per_hour_all_ci95": _poisson_ci(fs, hours),
+        "false_stretches_per_hour_all_ci95": poisson_ci(fs, hours),
         "false_flag_s": float(sum(x["false_flag_s"] for x in u)),
         "release_s": {"contacts": int(rel.size), "median": _quantile(rel, 0.5), "p90": _quantile(rel, 0.9),
                       "p99": _quantile(rel, 0.99), "max": float(rel.max()) if rel.size else math.nan,
@@ -592,7 +592,7 @@ def _stop_pool(ex: ProcessPoolExecutor) -> None:
         pr.join(timeout=5)
 
 
-def _poisson_ci(k: int, hours: float) -> list[float]:
+def poisson_ci(k: int, hours: float) -> list[float]:
     """Exact (Garwood) 95 % interval of a Poisson rate per hour."""
     from scipy import stats
 
