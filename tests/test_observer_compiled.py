@@ -257,5 +257,5 @@ def test_compiled_equals_step_with_the_windowed_onset_test(soft):
     obs_a, obs_b = (_observer("momentum", "fusion", onset_window=4, **kw) for _ in range(2))
     assert obs_a.wind_estimator.window_gate == pytest.approx(-2 * np.log(0.005), rel=1e-9)
     ref, _ = _agree(obs_a, obs_b, soft)
-    off = _observer("momentum", "fusion", **kw).run(soft)
+    off = _observer("momentum", "fusion", onset_window=0, **kw).run(soft)
     assert int(ref["det_contact_flag"].sum()) == int(off["det_contact_flag"].sum()) + 1

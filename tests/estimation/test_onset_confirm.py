@@ -33,7 +33,8 @@ def test_a_contact_taken_for_wind_is_confirmed_within_a_tenth_of_a_second():
     the NIS falls to 11, 3, 1 and the contact is flagged 1.77 s late. With three samples in a row above
     p = 0.01 (11.3) confirming, the wind is held over them (NIS 17.2, 15.7, 17.1) and the flag rises
     at the third, 0.02 s in (measured; compiled path: tests/test_observer_compiled.py checks it
-    against ``Observer.step`` with the rule on)."""
+    against ``Observer.step`` with the rule on). Without the rule the windowed onset test alone
+    flags it at 0.03 s."""
     on = _run(1029, onset_confirm=3, onset_level=0.01)
     assert on.info.get("compiled") and "compiled_reason" not in on.info
     log = on.log
@@ -42,8 +43,11 @@ def test_a_contact_taken_for_wind_is_confirmed_within_a_tenth_of_a_second():
     np.testing.assert_allclose(nis, [17.19, 15.67, 17.11], atol=0.1)
     assert log["det_nis_flag"].to_numpy(bool)[k + 2] and not log["det_nis_flag"].to_numpy(bool)[k:k + 2].any()
     assert _first_flag(log, 22.0) == pytest.approx(0.02, abs=1e-6)
-    off = _run(1029, onset_confirm=0).log
+    off = _run(1029, onset_confirm=0, onset_window=0).log
     assert _first_flag(off, 22.0) == pytest.approx(1.77, abs=0.02)
+    # the windowed onset test alone (the default's 5 samples) sees it too, 0.03 s in
+    window = _run(1029, onset_confirm=0).log
+    assert _first_flag(window, 22.0) == pytest.approx(0.03, abs=1e-6)
 
 
 def test_off_is_the_gate_alone_and_the_lower_level_holds_the_wind():

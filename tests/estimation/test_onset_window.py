@@ -1,9 +1,12 @@
 """The windowed onset test (``onset_window``): the in-plane force innovations of the last samples
 summed against their summed covariance."""
 
+import math
+
 import numpy as np
 import pytest
 from scipy import stats
+from wind_runs import run_with_wind
 
 from aerowrench.errors import ParameterError
 from aerowrench.estimation.wind import WindEstimatorParams
@@ -69,3 +72,27 @@ def test_white_innovations_give_chi_square_with_two_dof():
 def test_window_out_of_range_is_refused(bad):
     with pytest.raises(ParameterError, match="wind.onset_window"):
         WindEstimatorParams(onset_window=bad)
+
+
+def _first_flag(log, t_on: float) -> float:
+    t = log.t.to_numpy()
+    k = np.flatnonzero((t >= t_on - 1e-9) & log["det_contact_flag"].to_numpy(bool))
+    return float(t[k[0]] - t_on) if len(k) else math.inf
+
+
+def test_a_contact_the_wind_takes_up_slowly_is_seen_within_a_tenth_of_a_second():
+    """``mismatch_contact_1n`` run 1024 on a plant whose inflow is 0.7 of the model's (adapting,
+    about 10 m/s), third contact (1 N at 22 s): its force NIS is 11.4, 10.9, 6.6, 4.4, 4.3, below the
+    gate (28.6) and, but for the first, below the onset confirmation's level (11.3), as the wind
+    takes it up; only the remainder test flags it, 0.20 s in. Its in-plane innovations add up: the
+    windowed test (the default's 5 samples) flags it at 0.03 s, and the flag then stays up (one
+    stretch over the contact) and drops within 0.1 s of its end (measured)."""
+    kw = dict(mismatch={"inflow_scale": 0.7}, adapt=True)
+    off = run_with_wind("mismatch_contact_1n", 1024, onset_window=0, **kw).log
+    assert _first_flag(off, 22.0) == pytest.approx(0.20, abs=1e-6)
+    on = run_with_wind("mismatch_contact_1n", 1024, **kw).log
+    assert _first_flag(on, 22.0) == pytest.approx(0.03, abs=1e-6)
+    t, flag = on.t.to_numpy(), on["det_contact_flag"].to_numpy(bool)
+    during = flag[(t >= 22.03 - 1e-9) & (t < 24.0 - 1e-9)]
+    assert during.all()
+    assert not flag[(t >= 24.1) & (t < 26.0)].any()

@@ -378,7 +378,7 @@ class WindEstimatorParams:
     track_min_airspeed: float = 5.0
     onset_confirm: int = 3
     onset_level: float = 0.01
-    onset_window: int = 0
+    onset_window: int = 5
     adapt_drag_ground_speed: float = 0.5
     adapt_sigma0_inflow: float = 0.3
     adapt_drag_window: float = 15.0

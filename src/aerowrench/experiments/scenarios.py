@@ -282,7 +282,7 @@ class WindEstimationSpec(_M):
                                       "chi-squared (3 dof) tail probability; default 0.01")
     onset_window: int | None = Field(None, ge=0, le=16, description="windowed onset test: the in-plane "
                                      "force innovations of this many samples summed against their gate "
-                                     "(0: off); default 0")
+                                     "(0: off); default 5")
     adapt_sigma0_inflow: float | None = Field(None, ge=0, description="with adapt_drag: prior 1-sigma of "
                                               "the learnt inflow gain (ln k_inflow; 0: taken as "
                                               "known); default 0.3")
