@@ -1364,6 +1364,8 @@ OBS_ONSET_GATE = OBS_FPARAMS.index("onset_gate")
 _S_ONSET_N = OBS_STATE["onset_n"]
 #: the slot of the drag's learning time (s of samples it learnt from)
 _S_DRAG_TIME = OBS_STATE["drag_time"]
+#: the slots of the windowed onset test: its samples held, the oldest's row, the rows (9 each)
+_S_INN_N, _S_INN_HEAD, _S_INN = OBS_STATE["inn_n"], OBS_STATE["inn_head"], OBS_STATE["inn"]
 #: the output columns of :func:`observer_run` (``out``, one row per sample), by slot
 OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 12, "f_contact_W": 15,
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
@@ -1490,7 +1492,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
     zeros3 = buf[79 + 3 * n + nw:82 + 3 * n + nw]  # its known contact (none); the rates, hubs off
     winn = buf[82 + 3 * n + nw:91 + 3 * n + nw]  # the force innovation of the windowed onset test
     m_win = int(fp[_FP_ONSET_WINDOW])
-    ring = S[70:70 + 9 * ONSET_WINDOW_MAX].reshape((ONSET_WINDOW_MAX, 9))
+    ring = S[_S_INN:_S_INN + 9 * ONSET_WINDOW_MAX].reshape((ONSET_WINDOW_MAX, 9))
     zeros3[:] = 0.0
     sig_fs = np.empty(3)  # and its measurement noise (its wind steady: the model's error is correlated)
     sig_ps = np.empty(n)
@@ -1756,8 +1758,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     # the windowed onset test: this sample's innovation into the last m_win (the
                     # window restarts wherever a sample is not tested: a flag up, start-up, no force)
                     win_ok = True
-                    nn = int(S[68])
-                    hd = int(S[69])
+                    nn = int(S[_S_INN_N])
+                    hd = int(S[_S_INN_HEAD])
                     if nn < m_win:
                         row = (hd + nn) % m_win
                         nn += 1
@@ -1766,8 +1768,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                         hd = (hd + 1) % m_win
                     for i in range(9):
                         ring[row, i] = winn[i]
-                    S[68] = nn
-                    S[69] = hd
+                    S[_S_INN_N] = nn
+                    S[_S_INN_HEAD] = hd
                     if nn == m_win:
                         window_t = window_nis(ring[:m_win], nn, hd)
                 if use_p:
@@ -1813,8 +1815,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 S[26] = 1.0
         S[_S_ONSET_N] = onset_n
         if not win_ok:
-            S[68] = 0.0
-            S[69] = 0.0
+            S[_S_INN_N] = 0.0
+            S[_S_INN_HEAD] = 0.0
         has_aero = S[26] > 0.5
         # 2. the external wrench
         S[24] += dt
