@@ -780,6 +780,15 @@ def _chol_solve(A, nn, b):
 
 
 @nb.njit(cache=True)
+def _ring_slot(n, head, M):
+    """A ring of ``M`` rows holding ``n`` from row ``head`` (the oldest): the row the next entry
+    goes to, and the ring's ``n`` and ``head`` after it (the oldest overwritten when full)."""
+    if n < M:
+        return (head + n) % M, n + 1, head
+    return head, n, (head + 1) % M
+
+
+@nb.njit(cache=True)
 def window_nis(ring, n, head):
     """The windowed onset test: ``(Σ y)ᵀ (Σ S)⁻¹ (Σ y)`` over ``n`` samples of ``ring`` (M, 9), each
     a force innovation ``y`` (3,, body) and its covariance ``S`` (xx, xy, xz, yy, yz, zz), from row
@@ -1758,14 +1767,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     # the windowed onset test: this sample's innovation into the last m_win (the
                     # window restarts wherever a sample is not tested: a flag up, start-up, no force)
                     win_ok = True
-                    nn = int(S[_S_INN_N])
-                    hd = int(S[_S_INN_HEAD])
-                    if nn < m_win:
-                        row = (hd + nn) % m_win
-                        nn += 1
-                    else:
-                        row = hd
-                        hd = (hd + 1) % m_win
+                    row, nn, hd = _ring_slot(int(S[_S_INN_N]), int(S[_S_INN_HEAD]), m_win)
                     for i in range(9):
                         ring[row, i] = winn[i]
                     S[_S_INN_N] = nn
@@ -1900,13 +1902,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             # the release rule: over the last 2/K the external force dropped by release_fraction
             # of the contact force estimated then -> the contact has ended, the wind re-acquires
             M = HIST.shape[0]
-            hlen, head = int(S[41]), int(S[42])
-            if hlen < M:
-                idx = (head + hlen) % M
-                hlen += 1
-            else:
-                idx = head
-                head = (head + 1) % M
+            idx, hlen, head = _ring_slot(int(S[41]), int(S[42]), M)
             for i in range(3):
                 HIST[idx, i] = S[i] + S[27 + i] if has_aero else S[i]
                 HIST[idx, 3 + i] = S[i]
