@@ -536,7 +536,9 @@ def _cli_session(ap, sample_path, live_args: list[str], port: int, monkeypatch):
     """``live`` in a thread (on ``port``), then ``replay`` of the sample log to it; returns live's rc.
 
     The replay starts once live's connection is open: the wrapped ``connect`` says so. (Probing the
-    port with a bind of our own raced live's bind and could make it fail.)
+    port with a bind of our own raced live's bind and could make it fail.) Live's idle timeout
+    counts from that opening, so it leaves the replay time to read and convert the log first: 5 s
+    (with 1.5 s, on a loaded machine, live gave up before the first message).
     """
     import aerowrench.io.mavlink as mavlink_mod
 
@@ -549,7 +551,7 @@ def _cli_session(ap, sample_path, live_args: list[str], port: int, monkeypatch):
         return conn
 
     monkeypatch.setattr(mavlink_mod, "connect", connect)
-    args = ap.parse_args(["live", "--mavlink", f"udpin:127.0.0.1:{port}", "--idle-timeout", "1.5",
+    args = ap.parse_args(["live", "--mavlink", f"udpin:127.0.0.1:{port}", "--idle-timeout", "5",
                           "--duration", "25", "--no-view", *live_args])
     result = {}
 
