@@ -1691,7 +1691,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         nis_f = 0.0
         nis_p = 0.0
         onset_n = 0.0
-        window_t = 0.0  # the windowed onset test's statistic (0: not tested)
+        win_fired = False  # the windowed onset test above its gate
         win_ok = False
         S[25] += dt
         reacquiring = t < S[43]
@@ -1772,8 +1772,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                         ring[row, i] = winn[i]
                     S[_S_INN_N] = nn
                     S[_S_INN_HEAD] = hd
-                    if nn == m_win:
-                        window_t = window_nis(ring[:m_win], nn, hd)
+                    win_fired = nn == m_win and window_nis(ring[:m_win], nn, hd) > fp[_FP_WINDOW_GATE]
                 if use_p:
                     S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
                 S[52] = 1.0 if (known and wout[2] < 0.5) else 0.0
@@ -1805,7 +1804,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 if ((not contact or S[_S_ONSET_N] >= fp[OBS_ONSET_GATE + 1]) and use_force and not converging
                         and wout[0] > fp[OBS_ONSET_GATE]):
                     onset_n = S[_S_ONSET_N] + 1.0
-                if window_t > fp[_FP_WINDOW_GATE] and onset_n < fp[OBS_ONSET_GATE + 1]:
+                if win_fired and onset_n < fp[OBS_ONSET_GATE + 1]:
                     # the windowed test fired: an onset run that has confirmed
                     onset_n = fp[OBS_ONSET_GATE + 1]
                 S[25] = 0.0
@@ -1994,7 +1993,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 d2 += e[i] * e[i] / (var0[i] + fp[20] * am * am)
             c_flag = armed and d2 > fp[19]
             n_flag = armed and (nis_f > fp[22] or 0.0 < fp[OBS_ONSET_GATE + 1] <= onset_n
-                                or window_t > fp[_FP_WINDOW_GATE])
+                                or win_fired)
             p_flag = armed and power_test and nis_p > fp[23]
             fused = c_flag or n_flag or p_flag
         for i in range(3):

@@ -57,6 +57,7 @@ from ._memo import IdentityMemo, Memo
 from .errors import ParameterError, ScenarioError
 from .estimation.wind import WindEstimator, WindEstimatorParams, WindState
 from .estimation.wrench import EstimatorGains, EstimatorState, estimator_update, initial_state
+from .kernels import window_nis
 from .rotations import quat_exp, quat_mul, quat_rate, quat_to_rotmat
 from .sensors import SENSOR_PRESETS, Measurement, SensorParams
 from .vehicle import VehicleParams, rotor_wrench
@@ -889,7 +890,7 @@ class Observer:
         converging = t - t0 < self._det.arm_time or reacquiring
         c_hold, c_n, c_gated = st.c_hold_W, st.c_n, st.c_gated
         onset_n = 0
-        inn_ring, window_stat = (), 0.0
+        inn_ring, window_fired = (), False
         if we is not None:
             wind_gate = st.contact and not reacquiring  # the flag gates the wind filter's force
             if not wind_gate:
@@ -938,14 +939,12 @@ class Observer:
                     # the windowed onset test: this sample's innovation into the last m_win (the
                     # window restarts wherever a sample is not tested)
                     inn_ring = (st.inn_ring + (wo.innovation,))[-m_win:]
-                    if len(inn_ring) == m_win:
-                        from .kernels import window_nis
-
-                        window_stat = window_nis(np.array(inn_ring), m_win, 0)
-                        if window_stat > we.window_gate:
-                            # fired: an onset run that has confirmed (it goes on through the contact
-                            # while the samples stay above the lower level)
-                            onset_n = max(onset_n, we.params.onset_confirm)
+                    window_fired = (len(inn_ring) == m_win
+                                    and window_nis(np.array(inn_ring), m_win, 0) > we.window_gate)
+                    if window_fired:
+                        # an onset run that has confirmed (it goes on through the contact while the
+                        # samples stay above the lower level)
+                        onset_n = max(onset_n, we.params.onset_confirm)
                 if restore_pending and st.aero is not None:
                     # the wind was put back at the flag's rise: the contact estimate (and the known
                     # terms it was integrated against) follow the model's change, the external wrench
@@ -999,7 +998,7 @@ class Observer:
         aero_only = None if we is None else (aero[0] - aero[2], aero[1])
         onset = we is not None and 0 < we.params.onset_confirm <= onset_n
         dets, contact = detect(self._det, f_c, m_c, m_rotor, aero_only, nis_f, nis_p, armed, onset,
-                               we is not None and window_stat > we.window_gate)
+                               window_fired)
         # outside the domain the detectors are off, but for the wind filter what they said last holds
         # (otherwise a contact that saturates the rotors would be learnt as wind)
         gate = contact if in_domain else st.contact
