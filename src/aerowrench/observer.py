@@ -1336,11 +1336,15 @@ class Observer:
         has_pw = a["power"] is not None
         out = np.empty((OBS_OUT_SIZE, N))  # one contiguous row per quantity
         counts = np.zeros(12, np.int64)
-        observer_run(a["t"], a["dt"], a["acc_B"], a["gyro_B"], a["omega"], a["p_W"], a["v_W"], a["q_WB"],
-                     a["power"] if has_pw else np.zeros((0, n)), has_pw, kc["kind"], kc["wind_mode"],
-                     kc["method"], kc["power_test"], kc["needs"], kc["needs_all"], kc["fp"], kc["J"], kc["A"],
-                     kc["info"], kc["var0"], kc["sig_f"], kc["rpos"], kc["nit"], ks["S"], ks["WX"], ks["WP"],
-                     ks["last_has"], ks["last_t"], ks["last_val"], ks["HIST"], counts, out)
+        args = (a["t"], a["dt"], a["acc_B"], a["gyro_B"], a["omega"], a["p_W"], a["v_W"], a["q_WB"],
+                a["power"] if has_pw else np.zeros((0, n)), has_pw, kc["kind"], kc["wind_mode"],
+                kc["method"], kc["power_test"], kc["needs"], kc["needs_all"], kc["fp"], kc["J"], kc["A"],
+                kc["info"], kc["var0"], kc["sig_f"], kc["rpos"], kc["nit"], ks["S"], ks["WX"], ks["WP"],
+                ks["last_has"], ks["last_t"], ks["last_val"], ks["HIST"], counts, out)
+        # writable C arrays throughout, as the closed loop passes them: the kernel compiles once per
+        # argument type, and a read-only array (a log's column, a frozen parameter) is a type of its own
+        observer_run(*(np.require(x, requirements=("C", "W")) if isinstance(x, np.ndarray) else x
+                       for x in args))
         self._add_counts(counts)
         dm, res = self._det, {}
         vec = ("f_ext_W", "m_ext_B", "wind_W", "f_aero_W", "m_aero_B", "f_contact_W", "m_contact_B")

@@ -198,13 +198,16 @@ def integrate(x, omega, omega_cmd, dt, params: VehicleParams, F_W, F_B, P_B, M_B
         to = np.empty((N, 0, omega.shape[1]))
     cmd = np.ascontiguousarray(np.clip(omega_cmd, params.omega_min, params.omega_max), dtype=float)
     if aero is None:
-        wind, aero_args, v_induced = None, _NO_AERO, None
+        # (v_induced unused; an array as the compiled loop passes it, so that both share one compiled kernel)
+        wind, aero_args, v_induced = None, _NO_AERO, np.zeros_like(omega)
     else:
         wind = np.zeros((N, S, 3)) if wind_W is None else np.ascontiguousarray(wind_W, dtype=float)
         aero_args = _aero_args(params, aero)
         if v_induced is None:  # a fresh warm start at the hover values (not kept)
             v_induced = np.abs(omega) * math.sqrt(params.k_f / (2.0 * aero.rho * params.rotor_area))
-    rk4_integrate(x, omega, cmd, float(dt), params.mass, params.g, params.J, params.J_inv, params.k_f,
+    # writable inertias (the frozen parameters' are read-only, a type of the kernel's own)
+    J, J_inv = np.require(params.J, requirements="W"), np.require(params.J_inv, requirements="W")
+    rk4_integrate(x, omega, cmd, float(dt), params.mass, params.g, J, J_inv, params.k_f,
                   params.k_m, params.r_B, params.spin, params.tau_motor_up, params.tau_motor_down,
                   F_W, F_B, P_B, M_B, wind, *aero_args, v_induced, MAX_ITER_STEP, tx, to)
     return (tx, to) if record else None

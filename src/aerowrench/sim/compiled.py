@@ -732,8 +732,9 @@ def _stack(runs: list[_Run]) -> dict:
     if any(r.arrays["FCH"].shape[0] < F for r in runs):
         pad.update(("FCH", "FKIND", "FFAC", "FACT"))
     out = {}
-    if len(runs) == 1:  # one run: its own arrays, with the vehicle axis as a view (nothing copied)
-        return {name: np.ascontiguousarray(runs[0].arrays[name][None]) for name in _ARGS}
+    if len(runs) == 1:  # one run: its own arrays, with the vehicle axis as a view (only read-only ones
+        # copied: the kernel compiles once per argument type, and a read-only array is a type of its own)
+        return {name: np.require(runs[0].arrays[name][None], requirements=("C", "W")) for name in _ARGS}
     for name in _ARGS:
         if name not in pad:
             parts = [r.arrays[name] for r in runs]
