@@ -259,3 +259,35 @@ def test_compiled_equals_step_with_the_windowed_onset_test(soft):
     ref, _ = _agree(obs_a, obs_b, soft)
     off = _observer("momentum", "fusion", onset_window=0, **kw).run(soft)
     assert int(ref["det_contact_flag"].sum()) == int(off["det_contact_flag"].sum()) + 1
+
+
+def test_read_only_inputs_share_the_simulated_flights_build(windy):
+    """A log's columns are often read-only views: the compiled observer takes them as a simulated
+    flight's closed loop passes its own arrays, writable, so both use one build of the kernel (a
+    read-only array is an argument type of its own: minutes of compiling in a fresh install)."""
+    from aerowrench.kernels import observer_run
+
+    def frozen(a):
+        out = {}
+        for k, v in a.items():
+            if v is not None:
+                v = v.copy()
+                v.setflags(write=False)
+            out[k] = v
+        return out
+
+    obs = _observer("hybrid", "fusion", arm_time=0.5)
+    ref = obs.run(windy)
+    before = list(observer_run.signatures)
+    assert before and all(not t.readonly for sig in before for t in sig if hasattr(t, "readonly"))
+    obs.reset()
+    got = obs.run(frozen(windy))
+    assert list(observer_run.signatures) == before, "read-only inputs compiled a build of their own"
+    for c in ref:
+        np.testing.assert_array_equal(got[c], ref[c], err_msg=c)
+    # and the simulated flight's closed loop calls that same build
+    cfg = SimConfig(duration=0.3, observer=ObserverConfig(k_f=5.0, wind={"model": "seed"},
+                                                          calibration_runs=8),
+                    controller_gains=GAINS, sensors=REALISTIC, seed=5)
+    simulate(SEED, Hover((0.0, 0.0, -1.0)), [], cfg, wind=ConstantWind(3.0, 0.5))
+    assert list(observer_run.signatures) == before

@@ -86,6 +86,49 @@ def test_other_options_do_not_reuse_the_kept_chunks(tmp_path):
     assert res.reused_runs == 0
 
 
+def test_changed_package_code_does_not_reuse_the_kept_chunks(tmp_path, monkeypatch):
+    """A development install whose code or defaults changed between two starts: the version is the
+    same, the package's content is not."""
+    from aerowrench.experiments import sweep
+
+    out = tmp_path / "out"
+
+    def stop(f):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(SCENARIO, 2, out, workers=1, chunk_size=1, progress=stop, duration=2.0)
+    assert len(list(state_dir(out).iterdir())) == 1
+    monkeypatch.setattr(sweep, "code_digest", lambda: "0" * 64)
+    res = run_sweep(SCENARIO, 2, out, workers=1, chunk_size=1, duration=2.0)
+    assert res.reused_runs == 0
+
+
+def test_code_digest_follows_the_package_files(tmp_path, monkeypatch):
+    from pathlib import Path
+
+    from aerowrench.experiments import sweep
+
+    d = sweep.code_digest()
+    assert len(d) == 64 and d == sweep.code_digest()
+    # the same function over a copy of the package with one default changed gives another digest
+    import shutil
+
+    pkg = Path(sweep.__file__).resolve().parents[1]
+    copy = tmp_path / "aerowrench"
+    shutil.copytree(pkg, copy, ignore=shutil.ignore_patterns("__pycache__"))
+    fake = copy / "experiments" / "sweep.py"
+    monkeypatch.setattr(sweep, "__file__", str(fake))
+    sweep.code_digest.cache_clear()
+    try:
+        assert sweep.code_digest() == d  # bytecode caches left out: the same content
+        (copy / "estimation" / "wind.py").write_text((copy / "estimation" / "wind.py").read_text() + "\n")
+        sweep.code_digest.cache_clear()
+        assert sweep.code_digest() != d
+    finally:
+        sweep.code_digest.cache_clear()
+
+
 def test_scheduler_without_dask_or_unreachable_is_a_clear_error(monkeypatch):
     import sys
 

@@ -17,6 +17,7 @@ is written.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -335,16 +336,33 @@ def state_dir(out_dir: str | Path) -> Path:
 _CHUNK_FILE = "runs-{:07d}-{:07d}.json"
 
 
+@functools.cache
+def code_digest() -> str:
+    """A digest of the installed package's code and data (every file under ``aerowrench/`` but the
+    bytecode caches): a development install whose sources, defaults or fitted models changed gives
+    another digest, where the version number alone would not change."""
+    root = Path(__file__).resolve().parents[1]
+    h = hashlib.sha256()
+    for f in sorted(root.rglob("*")):
+        rel = f.relative_to(root)
+        if "__pycache__" in rel.parts or not f.is_file() or f.suffix in (".pyc", ".nbi", ".nbc"):
+            continue
+        h.update(str(rel.as_posix()).encode() + b"\0" + hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()
+
+
 def _state_key(sc, base_seed: int, window: float, tl: tuple, kw: dict) -> str:
-    """A digest of everything a run's result depends on except its index."""
+    """A digest of everything a run's result depends on except its index: the scenario, the options
+    and the package's own code and data (its defaults among them)."""
     from .. import __version__
 
     try:
         scen = sc.model_dump(mode="json")
     except Exception:  # noqa: BLE001 - a field JSON cannot hold: its repr identifies it as well
         scen = repr(sc)
-    blob = json.dumps({"aerowrench": __version__, "scenario": scen, "base_seed": base_seed,
-                       "window": window, "tolerance_latch": list(tl), "options": kw},
+    blob = json.dumps({"aerowrench": __version__, "code": code_digest(), "scenario": scen,
+                       "base_seed": base_seed, "window": window, "tolerance_latch": list(tl),
+                       "options": kw},
                       sort_keys=True, default=repr)
     return hashlib.sha256(blob.encode()).hexdigest()
 
