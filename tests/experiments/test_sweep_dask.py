@@ -69,19 +69,22 @@ def test_interrupted_sweep_resumes_from_its_finished_chunks(reference, tmp_path)
     assert not state_dir(out).exists()
 
 
-def test_other_options_do_not_reuse_the_kept_chunks(tmp_path):
-    out = tmp_path / "out"
-
+def _interrupted_after_one_chunk(out):
+    """A two-run sweep stopped (as by Ctrl-C) once its first chunk is kept."""
     def stop(f):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
         run_sweep(SCENARIO, 2, out, workers=1, chunk_size=1, progress=stop, duration=2.0)
     assert len(list(state_dir(out).iterdir())) == 1
+
+
+def test_other_options_do_not_reuse_the_kept_chunks(tmp_path):
+    out = tmp_path / "out"
+    _interrupted_after_one_chunk(out)
     res = run_sweep(SCENARIO, 2, out, workers=1, chunk_size=1, base_seed=7, duration=2.0)
     assert res.reused_runs == 0 and [r["seed"] for r in res.runs] == [7, 8]
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(SCENARIO, 2, out, workers=1, chunk_size=1, progress=stop, duration=2.0)
+    _interrupted_after_one_chunk(out)
     res = run_sweep(SCENARIO, 2, out, workers=1, resume=False, duration=2.0)
     assert res.reused_runs == 0
 
@@ -92,13 +95,7 @@ def test_changed_package_code_does_not_reuse_the_kept_chunks(tmp_path, monkeypat
     from aerowrench.experiments import sweep
 
     out = tmp_path / "out"
-
-    def stop(f):
-        raise KeyboardInterrupt
-
-    with pytest.raises(KeyboardInterrupt):
-        run_sweep(SCENARIO, 2, out, workers=1, chunk_size=1, progress=stop, duration=2.0)
-    assert len(list(state_dir(out).iterdir())) == 1
+    _interrupted_after_one_chunk(out)
     monkeypatch.setattr(sweep, "code_digest", lambda: "0" * 64)
     res = run_sweep(SCENARIO, 2, out, workers=1, chunk_size=1, duration=2.0)
     assert res.reused_runs == 0
