@@ -1380,8 +1380,8 @@ OBS_OUT = {"f_ext_W": 0, "m_ext_B": 3, "wind_W": 6, "f_aero_W": 9, "m_aero_B": 1
            "m_contact_B": 18, "valid": 21, "coasting": 22, "contact": 23, "seed_stat": 24, "seed_flag": 25,
            "chi2_stat": 26, "chi2_flag": 27, "nis_stat": 28, "nis_flag": 29, "power_stat": 30,
            "power_flag": 31, "saturated": 32, "model_valid": 33, "f_contact_B": 34, "dt": 37,
-           "model_scale": 38, "drag_learnt": 43, "model_scale_std": 44}
-OBS_OUT_SIZE = 49
+           "model_scale": 38, "drag_learnt": 43, "model_scale_std": 44, "window_stat": 49, "window_flag": 50}
+OBS_OUT_SIZE = 51
 
 
 @nb.njit(cache=True)
@@ -1692,6 +1692,7 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         nis_p = 0.0
         onset_n = 0.0
         win_fired = False  # the windowed onset test above its gate
+        win_stat = 0.0  # its statistic (0 where it did not run)
         win_ok = False
         S[25] += dt
         reacquiring = t < S[43]
@@ -1772,7 +1773,9 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                         ring[row, i] = winn[i]
                     S[_S_INN_N] = nn
                     S[_S_INN_HEAD] = hd
-                    win_fired = nn == m_win and window_nis(ring[:m_win], nn, hd) > fp[_FP_WINDOW_GATE]
+                    if nn == m_win:
+                        win_stat = window_nis(ring[:m_win], nn, hd)
+                    win_fired = win_stat > fp[_FP_WINDOW_GATE]
                 if use_p:
                     S[19] += -math.expm1(-wdt / fp[46]) * (wout[9] - S[19])
                 S[52] = 1.0 if (known and wout[2] < 0.5) else 0.0
@@ -2023,6 +2026,8 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
         out[31, k] = p_flag
         out[32, k] = saturated
         out[33, k] = model_valid
+        out[49, k] = win_stat
+        out[50, k] = armed and win_fired
         # the contact part in the body frame (for the localisation pass)
         if held:
             r00, r01, r02, r10, r11, r12, r20, r21, r22 = quat_to_rotmat9(h_q[0], h_q[1], h_q[2], h_q[3])

@@ -567,7 +567,8 @@ class _DetectorModel:
 
 def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, nis_power: float,
            armed: bool, onset: bool = False,
-           window_fired: bool = False) -> tuple[tuple[DetectorOutput, ...], bool]:
+           window_fired: bool = False, window_stat: float = 0.0,
+           window_gate: float = math.inf) -> tuple[tuple[DetectorOutput, ...], bool]:
     """Every detector on one sample of the contact remainder; returns (outputs, fused flag).
 
     Parameters
@@ -584,6 +585,8 @@ def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, 
         the gate (its statistic, this sample's force NIS, may be below the gate)
     window_fired : bool, the windowed onset test (``onset_window``) is above its gate: the ``nis``
         detector fires too
+    window_stat, window_gate : the windowed test's statistic (0 where it did not run) and its gate,
+        reported as the ``window`` detector (wind mode; its flag is ``window_fired``, armed)
     """
     e = np.concatenate((f_c_W, m_c_B))
     if aero is None:
@@ -605,6 +608,7 @@ def detect(dm: _DetectorModel, f_c_W, m_c_B, m_B_rotor, aero, nis_force: float, 
     outs = (DetectorOutput("seed", s_stat, dm.seed_threshold, bool(armed and s_stat > dm.seed_threshold)),
             DetectorOutput("chi2", d2, dm.chi2_threshold, bool(c_flag)),
             DetectorOutput("nis", nis_force, dm.nis_gate, bool(n_flag)),
+            DetectorOutput("window", float(window_stat), float(window_gate), bool(armed and window_fired)),
             DetectorOutput("power", nis_power, dm.power_gate, bool(p_flag)),
             DetectorOutput("contact", float(fused), 0.5, fused))
     return outs, fused
@@ -808,7 +812,12 @@ class Observer:
     # ---------------------------------------------------------------------------- description
     @property
     def detector_names(self) -> tuple[str, ...]:
-        return ("seed", "chi2", "nis", "power", "contact") if self.wind_estimator else ("seed", "chi2")
+        return (("seed", "chi2", "nis", "window", "power", "contact") if self.wind_estimator
+                else ("seed", "chi2"))
+
+    def _window_gate(self) -> float:
+        """The windowed onset test's gate (the ``window`` detector's threshold; inf without a wind filter)."""
+        return math.inf if self.wind_estimator is None else float(self.wind_estimator.window_gate)
 
     @property
     def columns(self) -> list[str]:
@@ -890,7 +899,7 @@ class Observer:
         converging = t - t0 < self._det.arm_time or reacquiring
         c_hold, c_n, c_gated = st.c_hold_W, st.c_n, st.c_gated
         onset_n = 0
-        inn_ring, window_fired = (), False
+        inn_ring, window_fired, window_stat = (), False, 0.0
         if we is not None:
             wind_gate = st.contact and not reacquiring  # the flag gates the wind filter's force
             if not wind_gate:
@@ -939,8 +948,9 @@ class Observer:
                     # the windowed onset test: this sample's innovation into the last m_win (the
                     # window restarts wherever a sample is not tested)
                     inn_ring = (st.inn_ring + (wo.innovation,))[-m_win:]
-                    window_fired = (len(inn_ring) == m_win
-                                    and window_nis(np.array(inn_ring), m_win, 0) > we.window_gate)
+                    if len(inn_ring) == m_win:
+                        window_stat = float(window_nis(np.array(inn_ring), m_win, 0))
+                    window_fired = window_stat > we.window_gate
                     if window_fired:
                         # an onset run that has confirmed (it goes on through the contact while the
                         # samples stay above the lower level)
@@ -998,7 +1008,8 @@ class Observer:
         aero_only = None if we is None else (aero[0] - aero[2], aero[1])
         onset = we is not None and 0 < we.params.onset_confirm <= onset_n
         dets, contact = detect(self._det, f_c, m_c, m_rotor, aero_only, nis_f, nis_p, armed, onset,
-                               window_fired)
+                               window_fired, window_stat,
+                               math.inf if we is None else we.window_gate)
         # outside the domain the detectors are off, but for the wind filter what they said last holds
         # (otherwise a contact that saturates the rotors would be learnt as wind)
         gate = contact if in_domain else st.contact
@@ -1359,7 +1370,7 @@ class Observer:
         res["est_drag_learnt"] = out[OBS_OUT["drag_learnt"]]
         contact = out[OBS_OUT["contact"]] > 0.5
         thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate,
-               "power": dm.power_gate}
+               "power": dm.power_gate, "window": self._window_gate()}
         for d in self.detector_names:
             if d == "contact":
                 res["det_contact_stat"], res["det_contact_flag"] = contact.astype(float), contact

@@ -96,3 +96,11 @@ def test_a_contact_the_wind_takes_up_slowly_is_seen_within_a_tenth_of_a_second()
     during = flag[(t >= 22.03 - 1e-9) & (t < 24.0 - 1e-9)]
     assert during.all()
     assert not flag[(t >= 24.1) & (t < 26.0)].any()
+    # the windowed test is logged as the `window` detector: it is what raised the flag, its statistic
+    # above its gate while the force NIS is under the force gate; the test is off with the window off
+    k = int(np.flatnonzero((t >= 22.0 - 1e-9) & flag)[0])
+    gate = float(on["det_window_threshold"].iloc[k])
+    assert gate == pytest.approx(stats.chi2.isf(0.01 / 3600.0, 2), rel=1e-9)  # 1 false alarm an hour
+    assert on["det_window_flag"].iloc[k] and on["det_window_stat"].iloc[k] > gate
+    assert on["det_nis_stat"].iloc[k] < on["det_nis_threshold"].iloc[k]
+    assert not off["det_window_flag"].any() and (off["det_window_stat"] == 0.0).all()

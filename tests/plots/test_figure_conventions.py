@@ -192,7 +192,9 @@ def test_wind_detectors_are_the_enabled_ones(wind_run):
     o, log, _, _ = wind_run
     cfg = o.result.info["observer_config"]
     enabled = enabled_detectors(cfg)
-    assert enabled == ("seed", "chi2", "nis")  # the power test is off in this scenario
+    # the power test is off in this scenario; the windowed onset test on (fusion, 5 samples)
+    assert cfg.wind.method == "fusion" and cfg.wind.onset_window == 5
+    assert enabled == ("seed", "chi2", "nis", "window")
     assert {"det_power_flag", "det_contact_flag"} <= set(log.columns)  # but logged
     fig = fig_detection(log, detectors=enabled)
     titles = [ax.get_title() for ax in fig.axes]
@@ -201,7 +203,9 @@ def test_wind_detectors_are_the_enabled_ones(wind_run):
     assert titles[-1].startswith("fused contact decision") and "not a detector" in titles[-1]
     assert not any("power" in t for t in titles)
     with_power = cfg.model_copy(update={"wind": cfg.wind.model_copy(update={"power_test": True})})
-    assert enabled_detectors(with_power) == ("seed", "chi2", "nis", "power")
+    assert enabled_detectors(with_power) == ("seed", "chi2", "nis", "window", "power")
+    no_window = cfg.model_copy(update={"wind": cfg.wind.model_copy(update={"onset_window": 0})})
+    assert enabled_detectors(no_window) == ("seed", "chi2", "nis")
     assert enabled_detectors(None) == ("seed", "chi2")
     assert "contact" not in plotted_detectors(log)
 
@@ -210,8 +214,10 @@ def test_wind_legend_counts_equal_metrics_json(wind_run):
     o, log, metrics, _ = wind_run
     fig = fig_detection(log, detectors=enabled_detectors(o.result.info["observer_config"]))
     counts = _legend_counts(fig)
-    assert set(counts) == {"seed", "chi2", "nis", "contact"}
-    assert all(c["nc"] == "1" and c["det"] == "1" for c in counts.values())  # the 1 s push is seen
+    assert set(counts) == {"seed", "chi2", "nis", "window", "contact"}
+    # the 1 s push is seen (by the force gate at once: the windowed test, which runs while no flag is
+    # up, has nothing left to see)
+    assert all(c["nc"] == "1" and c["det"] == "1" for n, c in counts.items() if n != "window")
     _check_against_metrics(counts, metrics)
     for name in counts:  # the legend's flagged seconds are the flag's samples × dt
         flagged = detector_counts(log, name)["flag_s"]

@@ -659,7 +659,8 @@ def enabled_detectors(observer_config: Any) -> tuple[str, ...]:
     """The detectors an observer configuration actually uses, by log name.
 
     ``seed`` and ``chi2`` always; in wind (a ``[wind]`` section) also ``nis`` (the wind
-    filter's force-innovation test) and ``power`` only when its ``power_test`` is on. The fused
+    filter's force-innovation test), ``window`` (the windowed onset test, method ``fusion`` with
+    ``onset_window`` > 0) and ``power`` only when its ``power_test`` is on. The fused
     ``contact`` flag is a decision, not a detector, and is not listed.
 
     Parameters
@@ -674,7 +675,9 @@ def enabled_detectors(observer_config: Any) -> tuple[str, ...]:
     wind = getattr(observer_config, "wind", None)
     if wind is None:
         return ("seed", "chi2")
-    return ("seed", "chi2", "nis") + (("power",) if getattr(wind, "power_test", False) else ())
+    window = getattr(wind, "method", "fusion") == "fusion" and getattr(wind, "onset_window", 0) > 0
+    return (("seed", "chi2", "nis") + (("window",) if window else ())
+            + (("power",) if getattr(wind, "power_test", False) else ()))
 
 
 def plotted_detectors(df: pd.DataFrame, detectors: Iterable[str] | None = None) -> list[str]:
