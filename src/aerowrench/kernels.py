@@ -1343,7 +1343,8 @@ OBS_FPARAMS = ("max_acc", "max_acc_step", "max_gyro", "max_gyro_step", "max_spee
                "q_track_factor", "contact_hold_tau", "max_stuck_acc", "max_stuck_gyro",
                "track_min_airspeed", "onset_gate", "onset_confirm", "adapt_drag_ground_speed",
                "adapt_drag_window", "adapt_drag_q_factor", "adapt_drag_noise_factor", "hub_velocities",
-               *(f"ident_prior_{j}" for j in range(9)), "onset_window", "onset_window_gate")
+               *(f"ident_prior_{j}" for j in range(9)), "onset_window", "onset_window_gate",
+               "release_onset_step")
 #: the slot of the wind filter's drag-hold ground speed in the parameter vector
 _FP_DRAG_GROUND_SPEED = OBS_FPARAMS.index("adapt_drag_ground_speed")
 #: the slots of the drag's learning window and of the wind's process noise factor within it
@@ -1359,6 +1360,8 @@ _FP_ONSET_WINDOW = OBS_FPARAMS.index("onset_window")
 _FP_WINDOW_GATE = OBS_FPARAMS.index("onset_window_gate")
 #: the longest window the state has room for (samples)
 ONSET_WINDOW_MAX = 16
+#: whether the release rule also tests the drop against the contact's onset step
+_FP_ONSET_STEP = OBS_FPARAMS.index("release_onset_step")
 #: the scalar state of :func:`observer_run` (``S``), by slot
 OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "started": 18,
              "nis_power_avg": 19, "wind_started": 20, "contact": 21, "t0": 22, "t_prev": 23,
@@ -1366,8 +1369,14 @@ OBS_STATE = {"f_W": 0, "m_B": 3, "mv_W": 6, "Jw_B": 9, "kf_W": 12, "km_B": 15, "
              "rearm_until": 34, "has_prev": 35, "prev_t": 36, "prev_q": 37, "hist_len": 41, "hist_head": 42,
              "reacquire_until": 43, "aero_gain": 44, "restore_pending": 47, "c_hold_W": 48, "c_n": 51,
              "c_gated": 52, "prev_gyro": 53, "imu_raw": 56, "imu_since": 62, "imu_has": 64,
-             "onset_n": 66, "drag_time": 67, "inn_n": 68, "inn_head": 69, "inn": 70}
-OBS_STATE_SIZE = 70 + 9 * ONSET_WINDOW_MAX
+             "onset_n": 66, "drag_time": 67, "inn_n": 68, "inn_head": 69, "inn": 70,
+             "on_pre": 70 + 9 * ONSET_WINDOW_MAX, "on_step": 76 + 9 * ONSET_WINDOW_MAX,
+             "on_state": 82 + 9 * ONSET_WINDOW_MAX}
+OBS_STATE_SIZE = 83 + 9 * ONSET_WINDOW_MAX
+#: the slots of the release rule's onset step (release_onset_step): the external wrench (f_ext_W,
+#: m_ext_B) of the last sample before a flag rose, its step to the end of the flag's first window,
+#: and whether that step is held (1) or not yet (0)
+_S_ON_PRE, _S_ON_STEP, _S_ON_STATE = OBS_STATE["on_pre"], OBS_STATE["on_step"], OBS_STATE["on_state"]
 #: slots of the onset confirmation (``onset_confirm``): its lower level and count in ``fp``, its run in ``S``
 OBS_ONSET_GATE = OBS_FPARAMS.index("onset_gate")
 _S_ONSET_N = OBS_STATE["onset_n"]
@@ -1441,6 +1450,7 @@ def _obs_contact_ended(S, WP, t, fp):
     uncertainty reset to ``sigma_p0``; the learnt model's kept; a contact the wind filter took as
     known is forgotten)."""
     S[43] = t + fp[50]
+    S[_S_ON_STATE] = 0.0  # (the onset step goes with the contact)
     _obs_forget_known(S)
     for i in range(6):
         S[i] = 0.0
@@ -1915,8 +1925,23 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             for i in range(3):
                 HIST[idx, 14 + i] = WX[i]
             S[41], S[42] = hlen, head
+            on_step = fp[_FP_ONSET_STEP] > 0.5
+            if on_step and S[21] < 0.5:
+                # no flag yet: this sample's external wrench is the last before a rise
+                for i in range(3):
+                    S[_S_ON_PRE + i] = S[i] + S[27 + i] if has_aero else S[i]
+                    S[_S_ON_PRE + 3 + i] = S[3 + i] + S[30 + i] if has_aero else S[3 + i]
+                S[_S_ON_STATE] = 0.0
             # flagged throughout the window (its M samples), not a flicker
             if S[21] > 0.5 and hlen > M - 1 and _obs_flagged_rows(HIST) == M:
+                if on_step and S[_S_ON_STATE] < 0.5:
+                    # the flag's first window has passed: the external wrench's step since before it rose
+                    for i in range(3):
+                        fe = S[i] + S[27 + i] if has_aero else S[i]
+                        me = S[3 + i] + S[30 + i] if has_aero else S[3 + i]
+                        S[_S_ON_STEP + i] = fe - S[_S_ON_PRE + i]
+                        S[_S_ON_STEP + 3 + i] = me - S[_S_ON_PRE + 3 + i]
+                    S[_S_ON_STATE] = 1.0
                 c2 = 0.0
                 d2 = 0.0
                 c2h = 0.0
@@ -1943,6 +1968,27 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                 for i in range(3):
                     n2 += S[i] * S[i]
                 release = c2 > fp[48] and (d2 <= fp[49] * c2 or n2 <= fp[49] * c2)
+                if not release and on_step and S[_S_ON_STATE] > 0.5:
+                    # or the external force and torque both undid the steps they rose with (the
+                    # contact estimate may have drifted from the contact: the wind held while it
+                    # changed; a gust undoes a force step, not its torque)
+                    s2 = 0.0
+                    ds2 = 0.0
+                    sm2 = 0.0
+                    dsm2 = 0.0
+                    for i in range(3):
+                        si = S[_S_ON_STEP + i]
+                        fe = S[i] + S[27 + i] if has_aero else S[i]
+                        d = fe - HIST[head, i] + si
+                        s2 += si * si
+                        ds2 += d * d
+                        si = S[_S_ON_STEP + 3 + i]
+                        me = S[3 + i] + S[30 + i] if has_aero else S[3 + i]
+                        d = me - HIST[head, 7 + i] + si
+                        sm2 += si * si
+                        dsm2 += d * d
+                    release = (s2 > fp[48] and ds2 <= fp[49] * s2 and sm2 > fp[62]
+                               and dsm2 <= fp[49] * sm2)
                 if release and cm2 > fp[62] and dm2 > fp[49] * cm2:
                     # but not while the contact's torque, clear of the model's error, stays: a gust
                     # moved the force

@@ -511,6 +511,9 @@ class ObserverState(NamedTuple):
         confirmed, goes on through the contact it raised
     inn_ring : tuple of (9,) arrays, the force innovations (and covariances) of the last samples the
         windowed onset test took (``onset_window``; oldest first), () where it restarts
+    onset_step : tuple or None, the release rule's onset step (``release_onset_step``): the external
+        force and torque ``(f_ext_W, m_ext_B)`` (6,) of the last sample before a flag rose, and
+        their step (6,) to the end of the flag's first window (None until then)
     """
 
     wrench: EstimatorState
@@ -534,6 +537,7 @@ class ObserverState(NamedTuple):
     repeat: dict | None = None
     onset_n: int = 0
     inn_ring: tuple = ()
+    onset_step: tuple | None = None
 
 
 def model_scale(x, P) -> tuple[np.ndarray, np.ndarray]:
@@ -989,10 +993,13 @@ class Observer:
             rearm_until = t + self._rearm_time
         history, reacquire_until = st.history, st.reacquire_until
         flagged_run = st.flagged_run + 1 if st.contact else 0
+        onset_step = st.onset_step
         if we is not None:
-            history, release = self._release(history, (f_ext, f_c, m_ext, m_c, saturated, st.contact,
-                                                        wind_state.x[:3].copy()), flagged_run)
+            history, release, onset_step = self._release(
+                history, (f_ext, f_c, m_ext, m_c, saturated, st.contact, wind_state.x[:3].copy()),
+                flagged_run, onset_step)
             if release:
+                onset_step = None if onset_step is None else (onset_step[0], None)
                 # the contact has ended: its estimate restarts from zero (instead of decaying over
                 # 1/K) and the wind filter re-acquires, from the force, what changed meanwhile
                 c_hold, c_n = None, 0
@@ -1039,7 +1046,8 @@ class Observer:
             c_pt, c_std = self.localiser.step(R.T @ f_c, m_c, contact, dt)
         self.state = ObserverState(wrench, wind_state, gate, t0, t, last, pending, wind_pending, aero,
                                    usable, rearm_until, history, reacquire_until, flagged_run,
-                                   restore_pending, c_hold, c_n, c_gated, repeat, onset_n, inn_ring)
+                                   restore_pending, c_hold, c_n, c_gated, repeat, onset_n, inn_ring,
+                                   onset_step)
         self.held_measurement = held if held is not None else meas
         if not valid:
             self.invalid_samples += 1
@@ -1064,13 +1072,17 @@ class Observer:
         P[:3, :3] = np.eye(3) * self.wind_estimator.params.sigma_p0**2
         return P
 
-    def _release(self, history: tuple, sample: tuple, flagged_run: int) -> tuple[tuple, bool]:
+    def _release(self, history: tuple, sample: tuple, flagged_run: int,
+                 onset: tuple | None = None) -> tuple[tuple, bool, tuple | None]:
         """The release rule (wind mode): the history with this ``sample`` ``(f_ext_W, f_contact_W,
-        m_ext_B, m_contact_B, saturated, previous flag, wind_W)``, and whether a flagged contact has
-        ended: flagged throughout the last ``2/K``, over which the external force, or the contact
-        estimate itself, dropped by at least ``release_fraction`` of the contact force estimated at
+        m_ext_B, m_contact_B, saturated, previous flag, wind_W)``, whether a flagged contact has
+        ended, and the onset step (``onset``: :class:`ObserverState`'s ``onset_step``): flagged
+        throughout the last ``2/K``, over which the external force, or the contact estimate itself,
+        dropped by at least ``release_fraction`` of the contact force estimated at
         its start (a contact ends in a step; wind changes slowly; what the model explains of the
-        manoeuvre after a contact is no contact) -- unless the contact's torque, above
+        manoeuvre after a contact is no contact), or (``release_onset_step``) the external force and
+        torque both undid the steps they rose with to ``release_fraction``, the torque's above
+        ``release_torque_veto`` -- unless the contact's torque, above
         ``release_torque_veto``, stayed (a gust moved the force). In turbulence a vertical gust (the
         inflow) moves the vertical aerodynamic force by up to a newton within a second, and may hide
         the drop: then the horizontal force and the torque having both dropped so, with no rotor at
@@ -1081,9 +1093,16 @@ class Observer:
         ``release_torque_force_keep`` of the contact's (a gust kept the force from the full drop)."""
         n = self._release_n
         history = (history + (sample,))[-(n + 1):]
-        if flagged_run <= n:  # flagged throughout the window (n + 1 samples), not a flicker
-            return history, False
         f_ext, f_c, m_ext = sample[0], sample[1], sample[2]
+        on_step = self.wind_estimator.params.release_onset_step
+        if on_step and not sample[5]:  # no flag yet: the last external wrench before a rise
+            onset = (np.concatenate((f_ext, m_ext)), None)
+        if flagged_run <= n:  # flagged throughout the window (n + 1 samples), not a flicker
+            return history, False, onset
+        if on_step and (onset is None or onset[1] is None):
+            # the flag's first window has passed: the external wrench's step since before it rose
+            pre = np.zeros(6) if onset is None else onset[0]
+            onset = (pre, np.concatenate((f_ext, m_ext)) - pre)
         f_old, c_old, m_old, cm_old = history[0][:4]
 
         def dropped(now, old, c, floor2):
@@ -1092,19 +1111,23 @@ class Observer:
             return c2 > floor2 and float(d @ d) <= self._release_keep2 * c2
 
         c2 = float(c_old @ c_old)
+        # (the onset's step undone, where the contact estimate drifted from it: the wind held while
+        # it changed; a gust undoes a force step, not its torque)
+        undid = (on_step and dropped(f_ext, f_old, onset[1][:3], self._release_floor2)
+                 and dropped(m_ext, m_old, onset[1][3:], self._release_veto2))
         if dropped(f_ext, f_old, c_old, self._release_floor2) or (
-                c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_keep2 * c2):
+                c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_keep2 * c2) or undid:
             cm2 = float(cm_old @ cm_old)
             dm = m_ext - m_old + cm_old
             if not (cm2 > self._release_veto2 and float(dm @ dm) > self._release_keep2 * cm2):
-                return history, True
+                return history, True, onset
             # the contact's torque stayed (a gust moved the force): only the tests below may release
         # (a rotor at a limit in the window's later half vetoes the torque's tests below)
         late_sat = any(h[4] for h in history[len(history) - len(history) // 2:])
         if (dropped(f_ext[:2], f_old[:2], c_old[:2], self._release_floor2)
                 and dropped(m_ext, m_old, cm_old, self._release_floor_m2)
                 and not late_sat):
-            return history, True
+            return history, True, onset
         # the contact's torque, clear of the model's error, dropped by release_torque_drop and the
         # contact estimate fell to release_torque_force_keep (a gust keeps the force from the full
         # drop), no rotor at a limit in the window's later half
@@ -1115,7 +1138,7 @@ class Observer:
         return history, (c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_torque_fkeep2 * c2
                          and cm2 > self._release_veto2
                          and (float(dm @ dm) <= keep or float(m_c @ m_c) <= keep)
-                         and not late_sat)
+                         and not late_sat), onset
 
     def _stuck(self, meas: Measurement, t: float, ok: dict, repeat: dict) -> dict:
         """The stuck-sensor test: an accelerometer or gyro whose reading has been exactly the same,
@@ -1247,6 +1270,7 @@ class Observer:
                       contact_hold_tau=wp.contact_hold_tau, track_min_airspeed=wp.track_min_airspeed,
                       onset_gate=we.onset_gate, onset_confirm=float(wp.onset_confirm),
                       onset_window=float(we.onset_window), onset_window_gate=we.window_gate,
+                      release_onset_step=float(wp.release_onset_step),
                       adapt_drag_ground_speed=wp.adapt_drag_ground_speed,
                       adapt_drag_window=wp.adapt_drag_window, adapt_drag_q_factor=wp.adapt_drag_q_factor,
                       adapt_drag_noise_factor=wp.adapt_drag_noise_factor,

@@ -65,10 +65,13 @@ def test_a_flag_that_drops_by_itself_reacquires_the_wind():
     """``mismatch_contact_1n``, run seed 1005 (11-13 m/s, rotors at a limit in the contacts): after
     the first contact the flag comes down by itself (the release rule never fired: the held wind had
     drifted), and with the wind still held it flickered back up 5 times (false stretches). Taken as
-    a release, the drop re-acquires the wind: no false stretch (measured)."""
+    a release, the drop re-acquires the wind: no false stretch (measured). The release on the onset's
+    step ends that contact too (no false stretch without this rule either); without both, 5."""
     m = _run("mismatch_contact_1n", 1005)
     assert m["contact_false_stretches"] == 0 and not m["contact_latched"]
-    assert _run("mismatch_contact_1n", 1005, release_on_drop=False)["contact_false_stretches"] == 5
+    assert _run("mismatch_contact_1n", 1005, release_on_drop=False)["contact_false_stretches"] == 0
+    assert _run("mismatch_contact_1n", 1005, release_on_drop=False,
+                release_onset_step=False)["contact_false_stretches"] == 5
 
 
 def test_a_torque_drop_releases_when_a_gust_keeps_the_force_up():
@@ -77,12 +80,15 @@ def test_a_torque_drop_releases_when_a_gust_keeps_the_force_up():
     contact force stays above half of it (vertically too, so the horizontal test does not fire
     either), while the contact's torque (0.16 N·m) drops clean and the contact estimate falls below
     0.9 of the contact's. With the torque-led test the releases are 0.60, 0.12, 0.12 s (measured),
-    against 0.60, 1.59, 0.27 s without; no false stretch either way."""
+    against 0.60, 1.59, 0.27 s without it and without the release on the onset's step (which alone
+    releases the second in 0.24 s); no false stretch either way."""
     m = _run("mismatch_contact_1n", 1018)
     assert m["contact_release_times_s"] == pytest.approx([0.60, 0.12, 0.12], abs=0.03)
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0
-    off = _run("mismatch_contact_1n", 1018, release_torque_drop=0.0)
+    off = _run("mismatch_contact_1n", 1018, release_torque_drop=0.0, release_onset_step=False)
     assert off["contact_release_times_s"][1] == pytest.approx(1.59, abs=0.05)
+    step = _run("mismatch_contact_1n", 1018, release_torque_drop=0.0)
+    assert step["contact_release_times_s"][1] == pytest.approx(0.24, abs=0.03)
 
 
 @pytest.mark.parametrize(("label", "seed", "mismatch", "releases", "before"), [

@@ -73,10 +73,19 @@ def test_the_wind_tracked_during_a_contact_lets_the_flag_drop_when_it_ends():
     assert not m["contact_latched"] and m["contact_false_stretches"] == 0
     assert m["contact_force_rmse_N"] == pytest.approx(0.38, abs=0.05)
     assert m["wind_rmse_m_s"] == pytest.approx(0.70, abs=0.1)
-    off = _run(1005, compiled=False, track_during_contact=False).metrics  # the wind held
+    # the wind held (and without the release on the onset's step, which does part of what tracking
+    # does here: "onset" below)
+    off = _run(1005, compiled=False, track_during_contact=False, release_onset_step=False).metrics
     assert off["contact_latched"] and off["contact_release_times_s"][0] == pytest.approx(2.63, abs=0.05)
     assert off["contact_force_rmse_N"] == pytest.approx(0.65, abs=0.05)
     assert off["wind_rmse_m_s"] == pytest.approx(1.31, abs=0.1)
+    # held, with the onset step: released (0.35, 0.12, 0.27 s), but the contact force and the wind
+    # still as held (0.66 N, 1.08 m/s): what tracking adds is the wind during the contact
+    onset = _run(1005, compiled=True, track_during_contact=False).metrics
+    assert not onset["contact_latched"] and onset["contact_false_stretches"] == 0
+    assert onset["contact_release_times_s"] == pytest.approx([0.35, 0.12, 0.27], abs=0.03)
+    assert onset["contact_force_rmse_N"] == pytest.approx(0.66, abs=0.05)
+    assert onset["wind_rmse_m_s"] == pytest.approx(1.08, abs=0.1)
 
 
 @pytest.mark.parametrize(("field", "value"), [("contact_hold_tau", 0.0), ("contact_hold_tau", -1.0),

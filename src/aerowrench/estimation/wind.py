@@ -172,6 +172,15 @@ class WindEstimatorParams:
         window start's contact force left at most this. A steady push keeps it near 1 while an inertia
         error's phantom torque rises and falls (measured: 0.8 and 0.9 both keep a 2 N push on a 10 %
         heavier vehicle flagged; 0.9 released more of the latched contacts).
+    release_onset_step : bool
+        The release rule also ends a contact whose external force and torque both undid, over the
+        window, the steps they rose with (each to ``release_fraction``; the steps taken from before
+        the flag rose to the end of its first window, the torque's above ``release_torque_veto``),
+        where the contact estimate has drifted from the contact meanwhile: the wind held while it
+        changed (measured in the mismatch benchmark's contact sweeps, four seed sets: latched runs
+        6 → 5, release p90 0.01-0.03 s shorter, false stretches and late contacts unchanged). A
+        gust undoes a force step within a contact, not its torque, so a contact without a torque
+        step above the veto level (a push through the centre of mass) is left to the other tests.
     release_on_drop : bool
         A flag that was up throughout the release window and drops with the detectors armed ends
         the contact as a release does (re-acquisition, estimate restarted): without it the held wind
@@ -379,6 +388,7 @@ class WindEstimatorParams:
     onset_confirm: int = 3
     onset_level: float = 0.01
     onset_window: int = 5
+    release_onset_step: bool = True
     adapt_drag_ground_speed: float = 0.5
     adapt_sigma0_inflow: float = 0.3
     adapt_drag_window: float = 15.0

@@ -283,6 +283,9 @@ class WindEstimationSpec(_M):
     onset_window: int | None = Field(None, ge=0, le=16, description="windowed onset test: the in-plane "
                                      "force innovations of this many samples summed against their gate "
                                      "(0: off); default 5")
+    release_onset_step: bool | None = Field(None, description="the release rule also ends a contact whose "
+                                            "external force and torque undid the steps they rose with; "
+                                            "default true")
     adapt_sigma0_inflow: float | None = Field(None, ge=0, description="with adapt_drag: prior 1-sigma of "
                                               "the learnt inflow gain (ln k_inflow; 0: taken as "
                                               "known); default 0.3")
@@ -602,7 +605,7 @@ class Scenario(_M):
                               track_during_contact=we.track_during_contact)
             # None: the filter's default
             for f in ("track_min_airspeed", "onset_confirm", "onset_level", "onset_window",
-                      "adapt_sigma0_inflow"):
+                      "release_onset_step", "adapt_sigma0_inflow"):
                 if getattr(we, f) is not None:
                     kw["wind"][f] = getattr(we, f)
         if localise:
