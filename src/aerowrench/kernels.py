@@ -1927,20 +1927,18 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
             S[41], S[42] = hlen, head
             on_step = fp[_FP_ONSET_STEP] > 0.5
             if on_step and S[21] < 0.5:
-                # no flag yet: this sample's external wrench is the last before a rise
+                # no flag yet: this sample's external wrench (its HIST row) is the last before a rise
                 for i in range(3):
-                    S[_S_ON_PRE + i] = S[i] + S[27 + i] if has_aero else S[i]
-                    S[_S_ON_PRE + 3 + i] = S[3 + i] + S[30 + i] if has_aero else S[3 + i]
+                    S[_S_ON_PRE + i] = HIST[idx, i]
+                    S[_S_ON_PRE + 3 + i] = HIST[idx, 7 + i]
                 S[_S_ON_STATE] = 0.0
             # flagged throughout the window (its M samples), not a flicker
             if S[21] > 0.5 and hlen > M - 1 and _obs_flagged_rows(HIST) == M:
                 if on_step and S[_S_ON_STATE] < 0.5:
                     # the flag's first window has passed: the external wrench's step since before it rose
                     for i in range(3):
-                        fe = S[i] + S[27 + i] if has_aero else S[i]
-                        me = S[3 + i] + S[30 + i] if has_aero else S[3 + i]
-                        S[_S_ON_STEP + i] = fe - S[_S_ON_PRE + i]
-                        S[_S_ON_STEP + 3 + i] = me - S[_S_ON_PRE + 3 + i]
+                        S[_S_ON_STEP + i] = HIST[idx, i] - S[_S_ON_PRE + i]
+                        S[_S_ON_STEP + 3 + i] = HIST[idx, 7 + i] - S[_S_ON_PRE + 3 + i]
                     S[_S_ON_STATE] = 1.0
                 c2 = 0.0
                 d2 = 0.0
@@ -1978,13 +1976,11 @@ def observer_run(T, DT, ACC, GYR, OM, POS, VEL, Q, PW, has_pw, kind, wind_mode, 
                     dsm2 = 0.0
                     for i in range(3):
                         si = S[_S_ON_STEP + i]
-                        fe = S[i] + S[27 + i] if has_aero else S[i]
-                        d = fe - HIST[head, i] + si
+                        d = HIST[idx, i] - HIST[head, i] + si
                         s2 += si * si
                         ds2 += d * d
                         si = S[_S_ON_STEP + 3 + i]
-                        me = S[3 + i] + S[30 + i] if has_aero else S[3 + i]
-                        d = me - HIST[head, 7 + i] + si
+                        d = HIST[idx, 7 + i] - HIST[head, 7 + i] + si
                         sm2 += si * si
                         dsm2 += d * d
                     release = (s2 > fp[48] and ds2 <= fp[49] * s2 and sm2 > fp[62]

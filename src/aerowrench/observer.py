@@ -819,9 +819,12 @@ class Observer:
         return (("seed", "chi2", "nis", "window", "power", "contact") if self.wind_estimator
                 else ("seed", "chi2"))
 
-    def _window_gate(self) -> float:
-        """The windowed onset test's gate (the ``window`` detector's threshold; inf without a wind filter)."""
-        return math.inf if self.wind_estimator is None else float(self.wind_estimator.window_gate)
+    def _thresholds(self) -> dict[str, float]:
+        """Each detector's threshold by name (the compiled paths' ``det_<name>_threshold`` columns;
+        the windowed onset test's gate inf without a wind filter)."""
+        dm, we = self._det, self.wind_estimator
+        return {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate,
+                "power": dm.power_gate, "window": math.inf if we is None else float(we.window_gate)}
 
     @property
     def columns(self) -> list[str]:
@@ -1111,12 +1114,12 @@ class Observer:
             return c2 > floor2 and float(d @ d) <= self._release_keep2 * c2
 
         c2 = float(c_old @ c_old)
-        # (the onset's step undone, where the contact estimate drifted from it: the wind held while
-        # it changed; a gust undoes a force step, not its torque)
-        undid = (on_step and dropped(f_ext, f_old, onset[1][:3], self._release_floor2)
-                 and dropped(m_ext, m_old, onset[1][3:], self._release_veto2))
+        # (or the onset's step undone, where the contact estimate drifted from it: the wind held
+        # while it changed; a gust undoes a force step, not its torque)
         if dropped(f_ext, f_old, c_old, self._release_floor2) or (
-                c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_keep2 * c2) or undid:
+                c2 > self._release_floor2 and float(f_c @ f_c) <= self._release_keep2 * c2) or (
+                on_step and dropped(f_ext, f_old, onset[1][:3], self._release_floor2)
+                and dropped(m_ext, m_old, onset[1][3:], self._release_veto2)):
             cm2 = float(cm_old @ cm_old)
             dm = m_ext - m_old + cm_old
             if not (cm2 > self._release_veto2 and float(dm @ dm) > self._release_keep2 * cm2):
@@ -1381,7 +1384,7 @@ class Observer:
         observer_run(*(np.require(x, requirements=("C", "W")) if isinstance(x, np.ndarray) else x
                        for x in args))
         self._add_counts(counts)
-        dm, res = self._det, {}
+        res = {}
         vec = ("f_ext_W", "m_ext_B", "wind_W", "f_aero_W", "m_aero_B", "f_contact_W", "m_contact_B")
         for base in vec:
             for j, c in enumerate("xyz"):
@@ -1393,8 +1396,7 @@ class Observer:
             res[f"est_model_scale_std_{c}"] = out[OBS_OUT["model_scale_std"] + j]
         res["est_drag_learnt"] = out[OBS_OUT["drag_learnt"]]
         contact = out[OBS_OUT["contact"]] > 0.5
-        thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate,
-               "power": dm.power_gate, "window": self._window_gate()}
+        thr = self._thresholds()
         for d in self.detector_names:
             if d == "contact":
                 res["det_contact_stat"], res["det_contact_flag"] = contact.astype(float), contact

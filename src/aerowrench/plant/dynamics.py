@@ -65,6 +65,7 @@ import math
 
 import numpy as np
 
+from .._memo import IdentityMemo
 from ..kernels import plant_aero_truth_batch, rk4_integrate
 from ..rotations import cross, quat_to_rotmat
 from ..vehicle import VehicleParams, rotor_wrench
@@ -143,24 +144,20 @@ MAX_ITER_STEP = 6
 MAX_ITER_OBSERVE = 60
 
 
-_AERO_ARGS: dict[tuple[int, int], tuple] = {}
+#: the kernels' aerodynamic arguments per (vehicle, aero) pair, and the vehicles' inertias as the
+#: kernels take them (writable: a frozen parameter's read-only array is an argument type of its own,
+#: another compiled build)
+_AERO_ARGS = IdentityMemo()
+_INERTIAS = IdentityMemo()
 #: :func:`_aero_args` of no aerodynamics (the kernel does not read them)
 _NO_AERO = (np.zeros(3), 0.0, 0.0, 0.0, 0.0, False)
 
 
 def _aero_args(params: VehicleParams, aero):
-    """The aerodynamic arguments of the compiled kernels, in order (cached per (vehicle, aero) pair:
-    the cache holds both objects, so their ids cannot be reused while they are in it)."""
-    key = (id(params), id(aero))
-    hit = _AERO_ARGS.get(key)
-    if hit is not None and hit[0] is params and hit[1] is aero:
-        return hit[2]
-    args = (np.asarray(aero.rotor_drag, dtype=float), aero.cd_area, aero.rho,
-            1.0 / (2.0 * aero.rho * params.rotor_area), aero.k_inflow, aero.inflow_torque)
-    if len(_AERO_ARGS) > 64:
-        _AERO_ARGS.clear()
-    _AERO_ARGS[key] = (params, aero, args)
-    return args
+    """The aerodynamic arguments of the compiled kernels, in order (made once per (vehicle, aero) pair)."""
+    return _AERO_ARGS.get((params, aero), lambda: (
+        np.asarray(aero.rotor_drag, dtype=float), aero.cd_area, aero.rho,
+        1.0 / (2.0 * aero.rho * params.rotor_area), aero.k_inflow, aero.inflow_torque))
 
 
 def integrate(x, omega, omega_cmd, dt, params: VehicleParams, F_W, F_B, P_B, M_B,
@@ -205,8 +202,8 @@ def integrate(x, omega, omega_cmd, dt, params: VehicleParams, F_W, F_B, P_B, M_B
         aero_args = _aero_args(params, aero)
         if v_induced is None:  # a fresh warm start at the hover values (not kept)
             v_induced = np.abs(omega) * math.sqrt(params.k_f / (2.0 * aero.rho * params.rotor_area))
-    # writable inertias (the frozen parameters' are read-only, a type of the kernel's own)
-    J, J_inv = np.require(params.J, requirements="W"), np.require(params.J_inv, requirements="W")
+    J, J_inv = _INERTIAS.get((params,), lambda: (np.array(params.J, dtype=float),
+                                                  np.array(params.J_inv, dtype=float)))
     rk4_integrate(x, omega, cmd, float(dt), params.mass, params.g, J, J_inv, params.k_f,
                   params.k_m, params.r_B, params.spin, params.tau_motor_up, params.tau_motor_down,
                   F_W, F_B, P_B, M_B, wind, *aero_args, v_induced, MAX_ITER_STEP, tx, to)

@@ -938,9 +938,7 @@ def _result(run: _Run, OUT: np.ndarray, a: dict, b: int, wall: float):
     FB[e["ref_yaw"]] = run.arrays["RYAW"]
     BB[e["true_contact"]] = m["contact_on"] | flags[0]
     BB[e["true_disturbed"]] = m["any_dist"] | flags[1]
-    dm = observer._det
-    thr = {"seed": dm.seed_threshold, "chi2": dm.chi2_threshold, "nis": dm.nis_gate, "power": dm.power_gate,
-           "window": observer._window_gate()}
+    thr = observer._thresholds()
     for d in observer.detector_names:
         if d == "contact":
             FB[e["det_contact_stat"]] = OT[e["obs_contact"]] > 0.5
